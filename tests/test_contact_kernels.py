@@ -133,10 +133,11 @@ def _two_wires(angle_deg, rng, n=4, h=0.3, z=0.19, bend=0.05):
     return x, K.build_pieces(seg, wire, prev, nxt, np.full(2 * n, 0.1), x)
 
 
+@pytest.mark.parametrize("g0", [0.0, 0.05])
 @pytest.mark.parametrize("angle_deg", [70.0, 15.0, 3.0])
 @pytest.mark.parametrize("mu,stick_only", [(0.0, False), (0.3, False), (100.0, False), (0.0, True)])
-def test_wire_wire_tangent_matches_finite_differences(angle_deg, mu, stick_only):
-    """Point contact (70), blended point + line (15) and line contact (3 degrees)."""
+def test_wire_wire_tangent_matches_finite_differences(angle_deg, mu, stick_only, g0):
+    """Point contact (70), blended point + line (15) and line contact (3 degrees), exact and C1 onset."""
     rng = np.random.default_rng(3)
     x, P = _two_wires(angle_deg, rng)
     pn, pc, pw, po, pper, pprev, pnext, pown, prad, plen = P
@@ -148,7 +149,7 @@ def test_wire_wire_tangent_matches_finite_differences(angle_deg, mu, stick_only)
 
     def fun(X, jac):
         return [K.eval_wire_wire_pieces(X, xn, pn, pc, pw, prad, plen, pprev, pnext, cand, GX, GW, 100.0, 50.0,
-                                        0.5, mu, stick_only, S_LO, S_HI, 2, 4, keys, tau, jac)]
+                                        0.5, mu, stick_only, g0, S_LO, S_HI, 2, 4, keys, tau, jac)]
 
     err, recs = _fd_error(fun, x)
     kinds = recs[0][4][:, K.II_KIND]
@@ -177,9 +178,10 @@ def _wall_case(which, rng):
     return x, tris, x + rng.normal(0, 0.01, x.shape)
 
 
+@pytest.mark.parametrize("g0", [0.0, 0.05])
 @pytest.mark.parametrize("which", ["face", "edge", "vertex", "groove"])
 @pytest.mark.parametrize("mu", [0.0, 0.3, 100.0])
-def test_wire_wall_tangent_matches_finite_differences(which, mu):
+def test_wire_wall_tangent_matches_finite_differences(which, mu, g0):
     rng = np.random.default_rng(4)
     x, tris, xn = _wall_case(which, rng)
     cand = np.array([[0, t] for t in range(len(tris))])
@@ -188,7 +190,7 @@ def test_wire_wall_tangent_matches_finite_differences(which, mu):
 
     def fun(X, jac):
         return list(K.eval_wire_wall(X, xn, np.array([[0, 1]]), np.array([0.1]), np.array([1.0]), tris, 0.05, cand,
-                                     GX, GW, 100.0, 0.7, mu, False, 2, 3, 5, keys, tau, jac))
+                                     GX, GW, 100.0, 0.7, mu, False, 2, 3, 5, keys, tau, jac, g0))
 
     err, recs = _fd_error(fun, x)
     single, blended = recs
@@ -212,9 +214,10 @@ OBSTACLES = {
 }
 
 
+@pytest.mark.parametrize("g0", [0.0, 0.05])
 @pytest.mark.parametrize("which", sorted(OBSTACLES))
 @pytest.mark.parametrize("mu", [0.0, 0.3, 100.0])
-def test_wire_obstacle_tangent_matches_finite_differences(which, mu):
+def test_wire_obstacle_tangent_matches_finite_differences(which, mu, g0):
     rng = np.random.default_rng(5)
     otype, prm, x = OBSTACLES[which]
     x = np.asarray(x, float)
@@ -223,7 +226,7 @@ def test_wire_obstacle_tangent_matches_finite_differences(which, mu):
 
     def fun(X, jac):
         return [K.eval_wire_obstacle(X, xn, np.array([[0, 1]]), np.array([0.05]), np.array([1.0]), np.array([0]),
-                                     otype, prm, shift, GX, GW, 100.0, 0.7, mu, False, 0, 1, 5, NO_KEYS, NO_TAU, jac)]
+                                     otype, prm, shift, GX, GW, 100.0, 0.7, mu, False, 0, 1, 5, NO_KEYS, NO_TAU, jac, g0)]
 
     err, recs = _fd_error(fun, x)
     assert len(recs[0][0]) == 3
@@ -257,10 +260,36 @@ def test_stick_slip_return_map_on_a_plane():
         nodes, R, J, fi, ii, keys = K.eval_wire_obstacle(
             x, xn, np.array([[0, 1]]), np.array([0.05]), np.array([1.0]), np.array([0]), K.OBST_PLANE,
             np.r_[0, 0, 0, 0, 0, 1.0, np.zeros(6)], np.zeros(3), GX, GW, eps, kt, mu, False, 0, 1, 5, NO_KEYS,
-            NO_TAU, False)
+            NO_TAU, False, 0.0)
         tt = fi[:, K.FI_TT:K.FI_TT + 3]
         np.testing.assert_allclose(fi[:, K.FI_TN], tn)
         assert np.all(ii[:, K.II_STICK] == int(sticks))
         expect = -kt * eps * slide if sticks else -mu * tn
         np.testing.assert_allclose(tt[:, 0], expect, rtol=1e-12)
         np.testing.assert_allclose(tt[:, 1:], 0.0, atol=1e-15)
+
+
+def test_smoothed_onset_is_c1_and_shifts_eq10_by_half_the_band():
+    """With g0 > 0: t_n = eps g^2 / (2 g0) inside the band, eps (-g - g0/2) below; value and slope continuous."""
+    eps, g0, r = 100.0, 0.01, 0.05
+    plane = np.r_[0, 0, 0, 0, 0, 1.0, np.zeros(6)]
+
+    def tn(gap):
+        z = r + gap
+        x = np.array([[0.0, 0, z], [1.0, 0, z]])
+        out = K.eval_wire_obstacle(x, x, np.array([[0, 1]]), np.array([r]), np.array([1.0]), np.array([0]),
+                                   K.OBST_PLANE, plane, np.zeros(3), GX, GW, eps, 0.5, 0.0, False, 0, 1, 5, NO_KEYS,
+                                   NO_TAU, False, g0)
+        fi = out[3]
+        return float(fi[0, K.FI_TN]) if len(fi) else 0.0
+
+    for g in (-0.2 * g0, -0.7 * g0):
+        assert tn(g) == pytest.approx(eps * g * g / (2 * g0), rel=1e-12)
+    for g in (-1.5 * g0, -4 * g0):
+        assert tn(g) == pytest.approx(eps * (-g - 0.5 * g0), rel=1e-12)
+    h = 1e-7 * g0
+    assert tn(-g0 + h) == pytest.approx(tn(-g0 - h), abs=3 * eps * h)  # continuous value ...
+    slope_in = (tn(-g0 + h) - tn(-g0 + 3 * h)) / (2 * h)
+    slope_out = (tn(-g0 - 3 * h) - tn(-g0 - h)) / (2 * h)
+    assert slope_in == pytest.approx(eps, rel=1e-4) and slope_out == pytest.approx(eps, rel=1e-4)  # ... and slope
+    assert tn(-1e-6 * g0) < 1e-9 * eps * g0  # no jump at first touch

@@ -584,10 +584,13 @@ def _obstacle_field(otype, prm, x):
 # --------------------------------------------------------------------------
 @njit(cache=True)
 def _penalty_friction(g, dg, Hg, n, dn, c, dc, du, ddu, eps_n, eps_t, mu, stick_only, omega,
-                      tau_old, want_jac):
+                      tau_old, want_jac, g0):
     """Residual and Jacobian of one active contact point (g < 0).
 
-    t_n = eps_n <-g> (eq. 10), R = -omega t_n dg (variation of eq. 11).
+    t_n = eps_n <-g> (eq. 10), R = -omega t_n dg (variation of eq. 11); with
+    ``g0 > 0`` the onset is smoothed (C1): t_n = eps_n g^2 / (2 g0) for
+    -g0 < g < 0 and eps_n (-g - g0/2) below, so Newton does not see a kink
+    where a point enters contact.
     Friction: trial traction t* = P(n) (tau_old - eps_t du) (eq. 12 in
     incremental form, tau_old the committed traction), kept if
     |t*| <= mu t_n (eq. 13, stick) else returned to mu t_n t*/|t*| (eq. 14,
@@ -597,13 +600,21 @@ def _penalty_friction(g, dg, Hg, n, dn, c, dc, du, ddu, eps_n, eps_t, mu, stick_
     """
     K = c.shape[0]
     nd = 3 * K
-    tn = -eps_n * g
+    if g0 > 0.0 and g > -g0:  # C1 onset: t_n = eps_n g^2 / (2 g0) in the band -g0 < g < 0
+        tn = eps_n * g * g / (2.0 * g0)
+        dtn = eps_n * g / g0
+    elif g0 > 0.0:
+        tn = -eps_n * (g + 0.5 * g0)
+        dtn = -eps_n
+    else:
+        tn = -eps_n * g
+        dtn = -eps_n
     R = -omega * tn * dg
     J = np.zeros((nd, nd)) if want_jac else np.zeros((0, 0))
     if want_jac:
         for a in range(nd):
             for b in range(nd):
-                J[a, b] = omega * (eps_n * dg[a] * dg[b] - tn * Hg[a, b])
+                J[a, b] = omega * (-dtn * dg[a] * dg[b] - tn * Hg[a, b])
     tt = np.zeros(3)
     stick = 0  # frictionless points slide freely
     if not (mu > 0.0 or stick_only):
@@ -643,7 +654,7 @@ def _penalty_friction(g, dg, Hg, n, dn, c, dc, du, ddu, eps_n, eps_t, mu, stick_
             for a in range(3):
                 tdts += that[a] * dts[a, b]
             for a in range(3):
-                dtt[a, b] = -mu * eps_n * dg[b] * that[a] + sc * (dts[a, b] - that[a] * tdts)
+                dtt[a, b] = mu * dtn * dg[b] * that[a] + sc * (dts[a, b] - that[a] * tdts)
     else:
         dtt = dts
     for k in range(K):
@@ -773,7 +784,7 @@ def _share_vertex(tri_nodes, t, u):
 
 @njit(cache=True)
 def eval_wire_wall(x, xn, seg_nodes, seg_radius, seg_len0, tri_nodes, half_thickness, cand, gp_xi, gp_w,
-                   eps_n, kt, mu, stick_only, partner, n_partner, n_slot, h_keys, h_tau, want_jac):
+                   eps_n, kt, mu, stick_only, partner, n_partner, n_slot, h_keys, h_tau, want_jac, g0):
     """Wire-wall contact of the slave Gauss points against the (flat) wall triangles.
 
     Gap g = |x - y| - r_wire - t_wall/2 with y the closest point of the
@@ -873,7 +884,7 @@ def eval_wire_wall(x, xn, seg_nodes, seg_radius, seg_len0, tri_nodes, half_thick
                     g = dist - off
                     tau = _history(h_keys, h_tau, key, -1, -1)
                     Rk, Jk, tn, tt, stick = _penalty_friction(g, dg, Hg, n, dn, c, dc, du, ddu, eps_n, kt * eps_n,
-                                                              mu, stick_only, omega, tau, want_jac)
+                                                              mu, stick_only, omega, tau, want_jac, g0)
                     slipinc = np.sqrt(max(0.0, du @ du - (du @ n) ** 2))
                     _store(m, nodes, R, J, fi, ii, keys, nodes5, Rk, Jk, want_jac, g, tn, tt, omega, xs, n,
                            slipinc, KIND_WALL, s, best, partner, 1 + gi, stick, key)
@@ -902,7 +913,7 @@ def eval_wire_wall(x, xn, seg_nodes, seg_radius, seg_len0, tri_nodes, half_thick
                     dist, dg, Hg, n, dn, c, dc, du, ddu = geo
                     g = dist - off
                     Rk, Jk, tn, tt, stick = _penalty_friction(g, dg, Hg, n, dn, c, dc, du, ddu, eps_n, kt * eps_n,
-                                                              mu, stick_only, omega, tau, want_jac)
+                                                              mu, stick_only, omega, tau, want_jac, g0)
                     l0 = 1.0 - fc_u[c_] - fc_v[c_]
                     l1 = fc_u[c_]
                     l2 = fc_v[c_]
@@ -982,7 +993,7 @@ def eval_wire_wall(x, xn, seg_nodes, seg_radius, seg_len0, tri_nodes, half_thick
 
 @njit(cache=True)
 def eval_wire_obstacle(x, xn, seg_nodes, seg_radius, seg_len0, segs, otype, prm, shift, gp_xi, gp_w,
-                       eps_n, kt, mu, stick_only, partner, n_partner, n_slot, h_keys, h_tau, want_jac):
+                       eps_n, kt, mu, stick_only, partner, n_partner, n_slot, h_keys, h_tau, want_jac, g0):
     """Gauss points of the segments ``segs`` against one rigid analytic surface.
 
     ``shift`` is the obstacle's rigid translation since the committed state
@@ -1040,7 +1051,7 @@ def eval_wire_obstacle(x, xn, seg_nodes, seg_radius, seg_len0, segs, otype, prm,
                 tau = _history(h_keys, h_tau, key, -1, -1)
                 omega = gp_w[gi] * seg_len0[s]
                 Rk, Jk, tn, tt, stick = _penalty_friction(g, dg, Hg, n, dn, c, dc, du, ddu, eps_n, kt * eps_n, mu,
-                                                          stick_only, omega, tau, want_jac)
+                                                          stick_only, omega, tau, want_jac, g0)
                 slipinc = np.sqrt(max(0.0, du @ du - (du @ n) ** 2))
                 _store(m, nodes, R, J, fi, ii, keys, nodes2, Rk, Jk, want_jac, g, tn, tt, omega, xs, n, slipinc,
                        KIND_OBSTACLE, s, -1, partner, 1 + gi, stick, key)
@@ -1505,7 +1516,7 @@ def _angle_weight_chords(Xs, chs, Xt, cht, s_lo, s_hi):
 
 @njit(cache=True)
 def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radius, piece_len0, piece_prev,
-                          piece_next, cand, gp_u, gp_w, eps_point, eps_line, kt, mu, stick_only, s_lo, s_hi,
+                          piece_next, cand, gp_u, gp_w, eps_point, eps_line, kt, mu, stick_only, g0, s_lo, s_hi,
                           n_partner, n_slot, h_keys, h_tau, want_jac):
     """Wire-wire contact between C1 centreline pieces; ``cand`` sorted by slave, master wire.
 
@@ -1613,7 +1624,7 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
                 alt2 = (piece_next[s] * n_partner + partner) * n_slot if piece_next[s] >= 0 else -1
                 tau = _history(h_keys, h_tau, key, alt1, alt2)
                 Rk, Jk, tn, tt, stick = _penalty_friction(g, dg, Hg, n, dn, cc, dc, du, ddu, eps_point,
-                                                          kt * eps_point, mu, stick_only, 1.0, tau, want_jac)
+                                                          kt * eps_point, mu, stick_only, 1.0, tau, want_jac, g0)
                 if want_jac:
                     for a in range(18):
                         for b in range(18):
@@ -1688,7 +1699,7 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
                     tau = _history(h_keys, h_tau, key, -1, -1)
                     omega = gp_w[gi] * piece_len0[s]
                     Rk, Jk, tn, tt, stick = _penalty_friction(g, dg, Hg, n, dn, cc, dc, du, ddu, eps_line,
-                                                              kt * eps_line, mu, stick_only, omega, tau, want_jac)
+                                                              kt * eps_line, mu, stick_only, omega, tau, want_jac, g0)
                     if w > 0.0:
                         if want_jac:
                             for a in range(18):

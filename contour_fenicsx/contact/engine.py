@@ -433,7 +433,7 @@ class ContactContribution:
             for sl in self._chunks(self.cand_ww[:, 0], chunk or big):
                 r = K.eval_wire_wire_pieces(x, xn, self.piece_nodes, self.piece_coef, self.piece_wire,
                                             self.piece_radius, self.piece_len0, self.piece_prev, self.piece_next,
-                                            self.cand_ww[sl], gx, gw, law.penalty_point_N_per_mm, eps_l, kt, mu, st,
+                                            self.cand_ww[sl], gx, gw, law.penalty_point_N_per_mm, eps_l, kt, mu, st, law.smoothing_mm,
                                             self._s_lo, self._s_hi, NP, NS, self.h_keys, self.h_tau, want_jac)
                 yield RecordSet(*r, WIRE_WIRE)
         for j, b in enumerate(self.walls):
@@ -443,7 +443,7 @@ class ContactContribution:
                 single, blended = K.eval_wire_wall(x, xn, self.seg_nodes, self.seg_radius, self.seg_len0,
                                                    self.tri_nodes[j], 0.5 * b.thickness_mm, self.cand_wall[j][sl],
                                                    gx, gw, eps, kt, mu, st, self.n_wires + j, NP, NS, self.h_keys,
-                                                   self.h_tau, want_jac)
+                                                   self.h_tau, want_jac, self.laws[WIRE_WALL].smoothing_mm)
                 yield RecordSet(*single, WIRE_WALL)
                 yield RecordSet(*blended, WIRE_WALL)
         for o_i, o in enumerate(self.obstacles):
@@ -455,7 +455,8 @@ class ContactContribution:
             for sl in self._chunks(segs, chunk or big):
                 r = K.eval_wire_obstacle(x, xn, self.seg_nodes, self.seg_radius, self.seg_len0, segs[sl], o.kind,
                                          prm, shift, gx, gw, eps, kt, mu, st, self.n_wires + len(self.walls) + o_i,
-                                         NP, NS, self.h_keys, self.h_tau, want_jac)
+                                         NP, NS, self.h_keys, self.h_tau, want_jac,
+                                         self.laws[o.pair_type].smoothing_mm)
                 yield RecordSet(*r, o.pair_type)
 
     def _records(self, want_jac: bool = False) -> list[RecordSet]:

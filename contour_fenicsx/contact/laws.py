@@ -47,6 +47,12 @@ class ContactLaw:
         mu: Coulomb coefficient (eq. 13). ``math.inf`` means stick only.
         stick_only: No slip at all (the tangential penalty alone; the paper's
             rough-contact limit ``r``).
+        smoothing_mm: Width g0 of a C1 onset of the normal law (0: eq. 10
+            exactly). For -g0 < g < 0 the traction is eps_n g^2 / (2 g0),
+            below eps_n (-g - g0/2): the same stiffness once in contact,
+            and no kink where a point enters contact, which otherwise makes
+            Newton cycle when many soft wires touch at once. The added
+            penetration is at most g0 / 2.
     """
 
     penalty_line_N_per_mm2: float
@@ -54,6 +60,7 @@ class ContactLaw:
     tangential_ratio: float = 1.0
     mu: float = 0.0
     stick_only: bool = False
+    smoothing_mm: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("penalty_line_N_per_mm2", "tangential_ratio"):
@@ -63,6 +70,9 @@ class ContactLaw:
         p = self.penalty_point_N_per_mm
         if not (isinstance(p, (int, float)) and math.isfinite(p) and p >= 0):
             raise InputError(f"ContactLaw.penalty_point_N_per_mm must be a number >= 0, got {p!r}")
+        g0 = self.smoothing_mm
+        if not (isinstance(g0, (int, float)) and math.isfinite(g0) and g0 >= 0):
+            raise InputError(f"ContactLaw.smoothing_mm must be a number >= 0, got {g0!r}")
         if not (isinstance(self.mu, (int, float)) and self.mu >= 0 and not math.isnan(self.mu)):
             raise InputError(f"ContactLaw.mu must be >= 0 (math.inf for stick only), got {self.mu!r}")
 
@@ -198,7 +208,8 @@ class ContactLaws:
         return {k: {"penalty_line_N_per_mm2": v.penalty_line_N_per_mm2,
                     "penalty_point_N_per_mm": v.penalty_point_N_per_mm,
                     "tangential_ratio": v.tangential_ratio,
-                    "mu": "inf" if math.isinf(v.mu) else v.mu, "stick_only": v.stick_only}
+                    "mu": "inf" if math.isinf(v.mu) else v.mu, "stick_only": v.stick_only,
+                    "smoothing_mm": v.smoothing_mm}
                 for k, v in sorted(self._laws.items())}
 
 
