@@ -1105,8 +1105,27 @@ class BraidMesh:
             self.geometry = self.geometry.transformed(T)
 
 
+def _merge_hub_vertices(geom: BraidGeometry):
+    """Vertex arrays with all :data:`HUB` vertices replaced by one (see ``merge_hub``).
+
+    Returns ``(x, cells, tag, normal, tangent)``; the merged vertex takes the
+    place of the first hub vertex, the other hub vertices are removed and
+    the remaining vertices keep their order.
+    """
+    hub = np.flatnonzero(geom.vertex_tag == HUB)
+    keep = np.ones(geom.n_vertices, dtype=bool)
+    keep[hub[1:]] = False
+    new_index = np.cumsum(keep) - 1
+    new_index[hub] = new_index[hub[0]]
+    x = geom.x[keep].copy()
+    x[new_index[hub[0]]] = geom.proximal_pole.mean(axis=0)
+    normal = geom.normal[keep].copy()
+    normal[new_index[hub[0]]] = geom.axis
+    return x, new_index[geom.cells], geom.vertex_tag[keep].copy(), normal, geom.tangent[keep].copy()
+
+
 def build_braid_mesh(params: BraidParameters | None = None, *, comm, coordinate_degree: int = 1,
-                     with_diagnostics: bool = True) -> BraidMesh:
+                     with_diagnostics: bool = True, merge_hub: bool = False) -> BraidMesh:
     """Build the braid mesh collectively on ``comm``.
 
     The geometry and the diagnostics are computed on rank 0 (numpy); the mesh
@@ -1118,6 +1137,15 @@ def build_braid_mesh(params: BraidParameters | None = None, *, comm, coordinate_
         coordinate_degree: 1 (straight cells) or 2 (curved cells whose
             midpoint lies on the wire curve at the arc-length midpoint).
         with_diagnostics: Compute crossings and clearance (rank 0).
+        merge_hub: Join both ends of every wire of every layer in one shared
+            mesh vertex (tag :data:`HUB`) at the mean of the layers' proximal
+            pole points: the beams then form a rigid star joint (the marker
+            band), and holding or releasing the hub is one condition on one
+            vertex. The layers' hub points differ by the layer spacing
+            (0.1 mm), so the first cell of each wire moves by half of it
+            (stress-free: the mesh is the reference). The hub vertex's normal
+            is the device axis (orthogonal to every wire leaving the pole).
+            ``geometry`` keeps the unmerged vertices.
     """
     import basix.ufl
     import dolfinx.fem
@@ -1133,21 +1161,25 @@ def build_braid_mesh(params: BraidParameters | None = None, *, comm, coordinate_
     if comm.rank == 0:
         geom = braid_geometry(params)
         diag = braid_diagnostics(geom, with_midpoints=coordinate_degree == 2).summary() if with_diagnostics else {}
-        nv = geom.n_vertices
+        vx, vcells, vtag, vnormal, vtangent = geom.x, geom.cells, geom.vertex_tag, geom.normal, geom.tangent
+        if merge_hub:
+            vx, vcells, vtag, vnormal, vtangent = _merge_hub_vertices(geom)
+        nv = len(vx)
         if coordinate_degree == 1:
-            x, cells = geom.x, geom.cells
+            x, cells = vx, vcells
         else:
-            x = np.concatenate([geom.x, geom.midpoint_x])
-            cells = np.concatenate([geom.cells, nv + np.arange(geom.n_cells)[:, None]], axis=1)
-        payload = dict(tag=geom.vertex_tag, normal=geom.normal, tangent=geom.tangent, f=geom.f, vwire=geom.wire,
-                       cwire=geom.cell_wire, cells=geom.cells, diag=diag, nv=nv, centre=geom.centre,
-                       axis=geom.axis, prox=geom.proximal_pole, dist=geom.distal_pole)
+            x = np.concatenate([vx, geom.midpoint_x])
+            cells = np.concatenate([vcells, nv + np.arange(geom.n_cells)[:, None]], axis=1)
+        payload = dict(tag=vtag, normal=vnormal, tangent=vtangent, cwire=geom.cell_wire, cells=vcells, diag=diag,
+                       nv=nv, centre=geom.centre, axis=geom.axis, prox=geom.proximal_pole, dist=geom.distal_pole)
     else:
         x = np.zeros((0, 3))
         cells = np.zeros((0, coordinate_degree + 1), dtype=np.int64)
     payload = comm.bcast(payload, root=0)
     element = basix.ufl.element("Lagrange", "interval", coordinate_degree, shape=(3,))
-    msh = dolfinx.mesh.create_mesh(comm, np.asarray(cells, dtype=np.int64), element, np.asarray(x, dtype=float))
+    links = 2 * params.n_wires if merge_hub else 2  # cells sharing one vertex (facet of a 1D mesh)
+    msh = dolfinx.mesh.create_mesh(comm, np.asarray(cells, dtype=np.int64), element, np.asarray(x, dtype=float),
+                                   max_facet_to_cell_links=links)
 
     im1 = msh.topology.index_map(1)
     n_cells_local = im1.size_local + im1.num_ghosts

@@ -315,3 +315,27 @@ def test_junction_of_three_wires(comm):
     w = comm.allreduce(float(w[0]) if len(w) else -np.inf, op=MPI.MAX)
     expected = P / 36 * (1 - 1 / n**2) + P / (3 * sec.GA2_N)
     assert abs(w - expected) < 1e-5 * expected
+
+
+def test_clear_conditions_and_set_damping(comm):
+    """Removing a held end frees it (new Dirichlet set); damping changes in place and is validated."""
+    from contour_fenicsx.beam.model import NewmarkParameters, RayleighDamping
+    from contour_fenicsx.contact.reference_models import polyline_mesh
+    from contour_fenicsx.errors import InputError
+
+    s = np.linspace(0.0, 1.0, 11)
+    mesh, _ = polyline_mesh(comm, [np.column_stack([s, 0 * s, 0 * s])])
+    sec = BeamSection.circular(0.03)
+    beam = BeamModel(mesh, sec, dynamics=NewmarkParameters(), damping=RayleighDamping(alpha_per_s=1.0))
+    beam.clamp(lambda X: np.isclose(X[0], 0.0))
+    beam.prescribe(lambda X: np.isclose(X[0], 1.0), displacement=np.array([0.0, 0.01, 0.0]))
+    assert sum(len(bc.dof_indices()[0]) for bc in beam.bcs) > 0
+    beam.clear_conditions()
+    assert beam.bcs == []
+    beam.set_damping(RayleighDamping(alpha_per_s=5.0, beta_s=1e-4))
+    assert beam.damping.alpha_per_s == 5.0 and float(beam._alpha.value) == 5.0 and float(beam._beta_R.value) == 1e-4
+    with pytest.raises(InputError, match="RayleighDamping"):
+        beam.set_damping(3.0)
+    static = BeamModel(mesh, sec)
+    with pytest.raises(InputError, match="dynamics"):
+        static.set_damping(RayleighDamping(alpha_per_s=1.0))

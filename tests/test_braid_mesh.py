@@ -128,3 +128,31 @@ def test_rigid_transform_of_the_mesh(comm):
     np.testing.assert_allclose(bm.normals.x.array.reshape(-1, 3), T.apply_vectors(n0), atol=1e-14)
     if comm.rank == 0:
         np.testing.assert_allclose(bm.geometry.axis, [1.0, 0.0, 0.0], atol=1e-15)
+
+
+@pytest.mark.mpi
+def test_merged_hub_is_one_vertex_shared_by_every_wire_end(comm, reference):
+    """merge_hub=True: one HUB vertex at the mean proximal pole, 2 n_wires cells on it, nothing else changed."""
+    merged = b.build_braid_mesh(PARAMS, comm=comm, merge_hub=True, with_diagnostics=False)
+    msh = merged.mesh
+    assert msh.topology.index_map(1).size_global == reference.n_cells
+    assert msh.topology.index_map(0).size_global == reference.n_vertices - (2 * PARAMS.n_wires - 1)
+    vt = merged.vertex_tags
+    own = vt.indices < _owned(msh, 0)
+    assert comm.allreduce(int(np.count_nonzero(vt.values[own] == HUB)), op=MPI.SUM) == 1
+    msh.topology.create_connectivity(0, 1)
+    v2c = msh.topology.connectivity(0, 1)
+    hub_local = vt.indices[vt.values == HUB]
+    if len(hub_local):  # every rank that holds the hub holds all cells on it (ghosted)
+        x = msh.geometry.x
+        c2v = msh.topology.connectivity(1, 0).array.reshape(-1, 2)
+        gdm = msh.geometry.dofmaps[0][:, :2]
+        node = np.empty(c2v.max() + 1, dtype=np.int64)
+        node[c2v.ravel()] = gdm.ravel()
+        np.testing.assert_allclose(x[node[hub_local[0]]], merged.proximal_pole.mean(axis=0), atol=1e-12)
+    n_links = comm.allreduce(len(v2c.links(hub_local[0])) if len(hub_local) and hub_local[0] < _owned(msh, 0)
+                             else 0, op=MPI.SUM)
+    assert n_links == 2 * PARAMS.n_wires
+    wire = merged.wire_tags.values[: _owned(msh, 1)]
+    per_wire = comm.allreduce(np.bincount(wire, minlength=PARAMS.n_wires), op=MPI.SUM)
+    np.testing.assert_array_equal(per_wire, np.bincount(reference.cell_wire, minlength=PARAMS.n_wires))

@@ -505,6 +505,25 @@ class BeamModel:
             comps = list(components)
         self._add_condition(where, tuple(comps), displacement, rotation, "prescribe")
 
+    def clear_conditions(self) -> None:
+        """Remove every clamp and prescribed motion (e.g. releasing a held hub).
+
+        The Dirichlet conditions are rebuilt at the next :attr:`bcs` access;
+        solvers built from the old :attr:`bcs` must be rebuilt by the caller.
+        """
+        self._conditions.clear()
+        self._invalidate()
+
+    def set_damping(self, damping: RayleighDamping) -> None:
+        """Change the Rayleigh damping of a dynamic model in place (no recompilation)."""
+        if self.dynamics is None:
+            raise InputError("Rayleigh damping needs dynamics=NewmarkParameters(...)")
+        if not isinstance(damping, RayleighDamping):
+            raise InputError("damping must be a RayleighDamping")
+        self.damping = damping
+        self._alpha.value = float(damping.alpha_per_s)
+        self._beta_R.value = float(damping.beta_s)
+
     def _add_condition(self, where, comps, displacement, rotation, what) -> None:
         verts = self.vertices(where, what=what)
         cond = _Condition(
