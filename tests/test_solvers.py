@@ -214,3 +214,23 @@ def test_stepper_gives_up_below_dt_min():
     with pytest.raises(ConvergenceError, match="dt_min"):
         st.run(0.0, 1.0)
     assert m.x == 0.0  # the last committed state is kept
+
+
+def test_divergence_tolerance_stops_a_growing_residual_early(comm):
+    """divergence_tolerance: iterating stops (DIVERGED_DTOL) once the residual grows past the factor."""
+    from petsc4py import PETSc
+
+    from contour_fenicsx.solvers import SolverOptions
+    from contour_fenicsx.solvers.nonlinear import NonlinearSolver
+
+    R = PETSc.SNES.ConvergedReason
+    probe = object.__new__(NonlinearSolver)  # only the convergence test is exercised
+    probe.options = SolverOptions(divergence_tolerance=100.0, atol=1e-12)
+    assert probe._convergence_test(None, 0, (1.0, 0.0, 1.0)) == R.CONVERGED_ITERATING
+    assert probe._convergence_test(None, 1, (1.0, 1.0, 50.0)) == R.CONVERGED_ITERATING
+    assert probe._convergence_test(None, 2, (1.0, 1.0, 101.0)) == R.DIVERGED_DTOL
+    probe.options = SolverOptions(atol=1e-12)  # off by default
+    probe._convergence_test(None, 0, (1.0, 0.0, 1.0))
+    assert probe._convergence_test(None, 2, (1.0, 1.0, 1e6)) == R.CONVERGED_ITERATING
+    with pytest.raises(Exception, match="divergence_tolerance"):
+        SolverOptions(divergence_tolerance=0.5)

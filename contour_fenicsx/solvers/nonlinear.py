@@ -96,6 +96,9 @@ class SolverOptions:
             converged. Stiff problems (slender beams: EA L^2/EI ~ 1e7) reach
             a residual round-off floor far above ``rtol`` times a small
             load step's residual while the updates fall to ~1e-15.
+        divergence_tolerance: If > 0, a solve stops as diverged as soon as
+            the residual exceeds this multiple of the first residual (the
+            caller cuts the step instead of iterating on garbage).
         matrix_type: ``"aij"`` (default) or ``"baij"``: a blocked matrix with
             the block size of the unknown's space, assembled from the single
             Jacobian form (faster insertion and factorization for vector
@@ -112,6 +115,7 @@ class SolverOptions:
     line_search: str = "basic"
     max_update_norm: float = 0.0
     update_atol: float = 0.0
+    divergence_tolerance: float = 0.0
     matrix_type: str = "aij"
     petsc_options: dict = field(default_factory=dict)
 
@@ -126,6 +130,8 @@ class SolverOptions:
             raise InputError(f"max_iterations must be >= 1, got {self.max_iterations}")
         if not (self.atol >= 0 and self.rtol >= 0 and self.stol >= 0 and self.update_atol >= 0):
             raise InputError("atol, rtol, stol and update_atol must be >= 0")
+        if not (self.divergence_tolerance == 0 or self.divergence_tolerance > 1):
+            raise InputError(f"divergence_tolerance must be 0 (off) or > 1, got {self.divergence_tolerance}")
 
 
 @dataclass
@@ -267,7 +273,7 @@ class NonlinearSolver:
             "snes_atol": o.atol,
             "snes_rtol": o.rtol,
             "snes_stol": o.stol,
-            "snes_divergence_tolerance": 1e20,
+            "snes_divergence_tolerance": o.divergence_tolerance if o.divergence_tolerance > 0 else 1e20,
             "snes_max_funcs": 10 * o.max_iterations + 10,
             "snes_error_if_not_converged": False,
         }
@@ -307,12 +313,12 @@ class NonlinearSolver:
                 return False
 
             ls.setPreCheck(_precheck)
-        if o.update_atol > 0:
+        if o.update_atol > 0 or o.divergence_tolerance > 0:
             self.snes.setConvergenceTest(self._convergence_test)
         self.snes.setConvergenceHistory(reset=True)
 
     def _convergence_test(self, snes, it: int, norms) -> int:
-        """PETSc's default test (atol, rtol, stol, max_it, NaN) plus ``update_atol``."""
+        """PETSc's default test (atol, rtol, stol, max_it, NaN, divergence) plus ``update_atol``."""
         R = PETSc.SNES.ConvergedReason
         o = self.options
         xnorm, ynorm, fnorm = (float(v) for v in norms)
@@ -328,6 +334,8 @@ class NonlinearSolver:
             return R.CONVERGED_SNORM_RELATIVE
         if it > 0 and ynorm < o.update_atol:
             return R.CONVERGED_SNORM_RELATIVE
+        if it > 0 and o.divergence_tolerance > 0 and fnorm > o.divergence_tolerance * self._fnorm0:
+            return R.DIVERGED_DTOL
         if it >= o.max_iterations:
             return R.DIVERGED_MAX_IT
         return R.CONVERGED_ITERATING

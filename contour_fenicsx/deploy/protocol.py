@@ -1,0 +1,156 @@
+"""Parameters of the staged release and the resolution presets.
+
+All lengths in mm, times in pseudo-seconds of the viscous-regularized
+release (see docs/deploy.md: with 30 um Nitinol wires inertia is negligible,
+so the device damping sets the time scale; stage durations are long enough
+for the release to stay quasi-static and the final settling runs until the
+kinetic energy and the residual fall below the thresholds).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+
+from contour_fenicsx.contact.laws import FRICTION_CASES
+from contour_fenicsx.errors import InputError
+
+#: Inner radius of a 0.021" microcatheter (0.53 mm lumen).
+CATHETER_0021_RADIUS_MM = 0.2667
+#: Inner radius of a 0.027" microcatheter (0.69 mm lumen).
+CATHETER_0027_RADIUS_MM = 0.3429
+
+
+@dataclass(frozen=True)
+class DeploymentParameters:
+    """Everything that defines one deployment run (paper values where it has them).
+
+    Attributes:
+        preset: Name of the preset these values came from (for the record).
+        wires_per_layer: Wires in each of the two layers (paper: 72).
+        max_element_length_mm: Longest braid element (resolution).
+        catheter_radius_mm: Inner radius of the microcatheter lumen.
+        catheter_wall_mm: Catheter wall thickness (rounded tip of half of it).
+        release_height_mm: Catheter tip height above the neck plane, along
+            the neck normal (into the sac), at the start of the blooming.
+        hub_final_offset_mm: Where the hub is driven to by the end of the
+            blooming, along the neck normal from the neck centre (negative:
+            on the vessel side of the neck plane).
+        friction: The paper's friction case of the final seating
+            (``p0 p1 p1d1 p3d1 p5d1 r``).
+        early_mu: Friction coefficient of every pair during crimping,
+            approach and blooming ("low friction in early release").
+        wall_edge_length_mm: Target edge length of the bundled anatomy's
+            wall mesh (``None``: the anatomy's default).
+        rayleigh_alpha_per_s: Device mass-proportional damping (a viscous
+            drag ``alpha rho A`` per unit wire length): the regularization of
+            the quasi-static release.
+        d1_damping_factor: Multiplies ``rayleigh_alpha_per_s`` for the
+            ``d1`` friction cases (the paper's "added damping").
+        contact_smoothing_wire_radii: Width of the C1 penalty onset
+            (``ContactLaw.smoothing_mm``) in wire radii.
+        wire_wire_penalty_scale, catheter_penalty_scale, wall_penalty_scale:
+            Factors on the default penalties of docs/contact.md.
+        max_penetration_wire_radii: Converged steps that penetrate deeper
+            (in wire radii) are rejected and cut.
+        radial_step_wire_radii: Largest catheter radius change per step
+            during crimping, in wire radii (contact-aware step bound).
+        axial_step_mm: Largest catheter tip or hub travel per step during
+            approach and blooming.
+        crimp_time_s, settle_time_s, approach_time_s, blooming_time_s,
+            release_time_s: Stage durations (pseudo-seconds).
+        max_release_time_s: Longest final settling before the run counts as
+            not in equilibrium.
+        kinetic_energy_tol_mJ: Equilibrium threshold on the kinetic energy.
+        newton_atol_N: Absolute Newton tolerance on the residual 2-norm (N and
+            N mm over all dofs): 10 uN, about 1 % of a wire's contact force in
+            the crimp; below it the contact residual stagnates (measured 7e-5 N
+            on the 2 x 4 crimp) while the state no longer changes.
+        dt_min_s: Smallest step before a stage gives up (with a diagnostic).
+        output_every: Write the VTX series every this many accepted steps
+            (and at the end of each stage).
+    """
+
+    preset: str = "quick"
+    wires_per_layer: int = 12
+    max_element_length_mm: float = 0.4
+    catheter_radius_mm: float = CATHETER_0021_RADIUS_MM
+    catheter_wall_mm: float = 0.1
+    release_height_mm: float = 1.0
+    hub_final_offset_mm: float = -0.3
+    friction: str = "p1"
+    early_mu: float = 0.05
+    wall_edge_length_mm: float | None = None
+    rayleigh_alpha_per_s: float = 2.0e6
+    d1_damping_factor: float = 3.0
+    contact_smoothing_wire_radii: float = 0.2
+    wire_wire_penalty_scale: float = 0.1
+    catheter_penalty_scale: float = 0.01
+    wall_penalty_scale: float = 1.0
+    max_penetration_wire_radii: float = 0.5
+    radial_step_wire_radii: float = 0.5
+    axial_step_mm: float = 0.02
+    crimp_time_s: float = 1.0
+    settle_time_s: float = 0.02
+    approach_time_s: float = 0.1
+    blooming_time_s: float = 1.0
+    release_time_s: float = 0.2
+    max_release_time_s: float = 2.0
+    kinetic_energy_tol_mJ: float = 1e-9
+    newton_atol_N: float = 1e-5
+    dt_min_s: float = 1e-7
+    output_every: int = 10
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.wires_per_layer, int) and 4 <= self.wires_per_layer <= 200):
+            raise InputError(f"wires_per_layer must be an integer in [4, 200], got {self.wires_per_layer!r}")
+        if self.friction not in FRICTION_CASES:
+            raise InputError(f"friction must be one of {', '.join(FRICTION_CASES)}, got {self.friction!r}")
+        positive = ("max_element_length_mm", "catheter_radius_mm", "catheter_wall_mm", "rayleigh_alpha_per_s",
+                    "d1_damping_factor", "wire_wire_penalty_scale", "catheter_penalty_scale", "wall_penalty_scale",
+                    "max_penetration_wire_radii", "radial_step_wire_radii", "axial_step_mm", "crimp_time_s",
+                    "settle_time_s", "approach_time_s", "blooming_time_s", "release_time_s", "max_release_time_s",
+                    "kinetic_energy_tol_mJ", "newton_atol_N", "dt_min_s")
+        for n in positive:
+            v = getattr(self, n)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise InputError(f"DeploymentParameters.{n} must be a positive number, got {v!r}")
+        for n in ("release_height_mm", "hub_final_offset_mm", "early_mu", "contact_smoothing_wire_radii"):
+            v = getattr(self, n)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise InputError(f"DeploymentParameters.{n} must be a finite number, got {v!r}")
+        if self.early_mu < 0 or self.contact_smoothing_wire_radii < 0:
+            raise InputError("early_mu and contact_smoothing_wire_radii must be >= 0")
+        if self.max_release_time_s < self.release_time_s:
+            raise InputError("max_release_time_s must be at least release_time_s")
+        if self.wall_edge_length_mm is not None and not (0.05 <= self.wall_edge_length_mm <= 2.0):
+            raise InputError(f"wall_edge_length_mm must lie in [0.05, 2] mm, got {self.wall_edge_length_mm}")
+        if not (isinstance(self.output_every, int) and self.output_every >= 1):
+            raise InputError("output_every must be an integer >= 1")
+
+    def as_dict(self) -> dict:
+        """JSON-friendly values."""
+        return asdict(self)
+
+
+#: The resolution presets (``deploy --preset``).
+PRESETS: dict[str, DeploymentParameters] = {
+    "quick": DeploymentParameters(preset="quick", wires_per_layer=12, max_element_length_mm=0.4),
+    "standard": DeploymentParameters(preset="standard", wires_per_layer=36, max_element_length_mm=0.3,
+                                     radial_step_wire_radii=0.5),
+    # 2 x 72 wires x 2 passes of 30 um in the lumen: 0.20 mm^2 of wire in the 0.22 mm^2 lumen of a
+    # 0.021" catheter (packing 0.9, impossible); the 0.027" catheter gives 0.55.
+    "full": DeploymentParameters(preset="full", wires_per_layer=72, max_element_length_mm=0.3,
+                                 catheter_radius_mm=CATHETER_0027_RADIUS_MM),
+}
+
+
+def preset(name: str, **overrides) -> DeploymentParameters:
+    """A preset with some values replaced (``None`` values are ignored)."""
+    if name not in PRESETS:
+        raise InputError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
+    kw = {k: v for k, v in overrides.items() if v is not None}
+    unknown = set(kw) - set(DeploymentParameters.__dataclass_fields__)
+    if unknown:
+        raise InputError(f"unknown deployment parameters: {', '.join(sorted(unknown))}")
+    return replace(PRESETS[name], **kw)

@@ -1,0 +1,355 @@
+"""The coupled device system: beams, optional wall, catheter and contact in one Newton system per step.
+
+:class:`DeviceSystem` implements the :class:`~contour_fenicsx.solvers.Steppable`
+protocol for the :class:`~contour_fenicsx.solvers.AdaptiveStepper`: every step
+sets the stage's prescribed motions (hub path, catheter radius and tip), solves
+``[F_beam, F_wall] = 0`` with the contact contribution (one
+:class:`~contour_fenicsx.solvers.NonlinearSolver` over both meshes, MUMPS),
+rejects converged states with too large a penetration or rotation increment,
+and on commit advances the beam, wall and contact histories and switches on
+wire-wall contact for wire points that have left the catheter into the lumen.
+
+The hub (one shared vertex of the merged braid mesh, see
+``build_braid_mesh(merge_hub=True)``) is held by the pusher until the final
+pole release: its displacement follows :attr:`DeviceSystem.hub_path` and its
+rotation is held at zero; :meth:`DeviceSystem.release_hub` removes that
+condition.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mpi4py import MPI
+
+from contour_fenicsx.contact import (CatheterLumen, ContactContribution, ContactOptions, SurfaceBody, WireBody)
+from contour_fenicsx.contact.laws import WIRE_WALL, WIRE_WIRE, ContactLaws
+from contour_fenicsx.errors import InputError
+from contour_fenicsx.solvers import NonlinearSolver, SolveReport, SolverOptions
+from contour_fenicsx.tags import DISTAL_POLE, HUB, PROXIMAL_POLE
+
+Path3 = Callable[[float], np.ndarray]
+
+
+@dataclass
+class StepInfo:
+    """What a committed step leaves for the history (collective values, same on every rank)."""
+
+    t: float
+    dt: float
+    iterations: int
+    residual_N: float
+    contact_area_mm2: float
+    active_pairs: int
+    active_by_type: dict
+    max_penetration_mm: float
+    kinetic_energy_mJ: float
+    wall_contact_force_N: float
+    hub_position: np.ndarray
+    times: dict = field(default_factory=dict)
+
+
+class DeviceSystem:
+    """Beams + (optional) wall + catheter + contact as one steppable system.
+
+    Args:
+        beam: The wire model (dynamic, on the merged-hub braid mesh).
+        wire_tags: The braid's ``wire`` cell tags (one wire index per cell).
+        vertex_tags: The braid's pole tags (``HUB``, ``PROXIMAL_POLE``, ``DISTAL_POLE``).
+        wire_radius_mm: Wire radius.
+        catheter: The catheter lumen (rigid obstacle).
+        laws: Contact laws per pair type (mutable; stages change friction).
+        wall: The wall model, or ``None`` (crimping in free space).
+        hub_path: ``t -> (3,)`` prescribed hub displacement (mm) while held.
+        catheter_path: ``t -> (radius_mm, tip_mm)`` of the catheter.
+        max_penetration_mm: Converged states penetrating deeper are rejected
+            (the stepper cuts the step).
+        solver_options: Newton options (defaults from the beam model, AIJ + MUMPS).
+        contact_options: Contact search options.
+        wall_activation: Switch wire-wall contact on per wire point once it
+            has left the catheter into the lumen (``False``: never, e.g. crimping).
+        prefix: PETSc prefix of the solver.
+        predictor: Start Newton from the last accepted increment scaled to
+            the step (see :meth:`predict`). Off by default: in the crimp of a
+            2 x 4 braid (catheter radius 1.5 mm) Newton started from the
+            prediction fell into 2-cycles (residual alternating between two
+            values down to steps of 1e-7) where the same step started from
+            the committed state converged quadratically (6.6e-3, 1.5e-9,
+            2.7e-12 N).
+    """
+
+    def __init__(self, beam, *, wire_tags, vertex_tags, wire_radius_mm: float, catheter: CatheterLumen,
+                 laws: ContactLaws, wall=None, hub_path: Path3, catheter_path: Callable[[float], tuple],
+                 max_penetration_mm: float, solver_options: SolverOptions | None = None,
+                 contact_options: ContactOptions | None = None, wall_activation: bool = True,
+                 prefix: str = "deploy_", predictor: bool = False) -> None:
+        self.beam = beam
+        self.use_predictor = bool(predictor)
+        self._last_increment = None
+        self.wall = wall
+        self.comm = beam.comm
+        self.catheter = catheter
+        self.laws = laws
+        self.wire_radius_mm = float(wire_radius_mm)
+        self.hub_path = hub_path
+        self.catheter_path = catheter_path
+        self.max_penetration_mm = float(max_penetration_mm)
+        self.wall_activation = bool(wall_activation) and wall is not None
+        self.prefix = prefix
+        self._solver_options = solver_options
+        self.vertex_tags = vertex_tags
+        hub = vertex_tags.find(HUB)
+        n_hub = self.comm.allreduce(int(np.count_nonzero(hub < beam.owned_vertices)), op=MPI.SUM)
+        if n_hub != 1:
+            raise InputError(f"the braid mesh has {n_hub} HUB vertices, the release needs exactly one (the marker "
+                             "band joining every wire end); build it with build_braid_mesh(..., merge_hub=True)")
+        self.hub_vertices = hub
+        self.hub_held = True
+        beam.prescribe(HUB, displacement=lambda t: self.hub_path(t), rotation=np.zeros(3))
+        pole = np.unique(np.concatenate([vertex_tags.find(k) for k in (HUB, PROXIMAL_POLE, DISTAL_POLE)]))
+        n_v = beam.n_vertices
+        #: Per local beam vertex: wire-wall contact switched on (sticky once on).
+        self.wall_active = np.zeros(n_v, dtype=bool)
+        exclude = {WIRE_WIRE: pole}
+        if wall is not None:
+            exclude[WIRE_WALL] = np.arange(n_v, dtype=np.int32)  # nothing touches the wall until it leaves the catheter
+        self.wires = WireBody.from_model(beam, radius_mm=wire_radius_mm, wire_ids=wire_tags, exclude_vertices=exclude)
+        self.walls = [SurfaceBody.from_model(wall)] if wall is not None else []
+        self.contact = ContactContribution(wires=[self.wires], walls=self.walls, obstacles=[catheter], laws=laws,
+                                           options=contact_options or ContactOptions())
+        self._hub_mask = np.zeros(n_v, dtype=bool)
+        self._hub_mask[hub] = True
+        self.solver = self._make_solver()
+        self.timers = {"solve_s": 0.0, "linear_s": 0.0, "assembly_s": 0.0, "contact_s": 0.0, "commit_s": 0.0}
+        self.newton_iterations = 0
+        self.last_state = None
+
+    # ------------------------------------------------------------------ solver
+    def default_solver_options(self) -> SolverOptions:
+        """The beam's tolerances on an AIJ matrix factorized by MUMPS (contact needs both).
+
+        A Newton iteration whose residual grows 1000-fold stops the solve
+        (the stepper cuts the step): diverging iterates of soft wires in
+        contact reach positions far outside the device, where a candidate
+        rebuild costs seconds (measured: 1.2 s instead of 5 ms per rebuild
+        for the 2 x 12 crimp).
+        """
+        b = self.beam.default_solver_options()
+        return SolverOptions(linear_solver="mumps", matrix_type="aij", atol=max(b.atol, 1e-11), rtol=1e-9,
+                             update_atol=b.update_atol, max_iterations=12, line_search="basic",
+                             divergence_tolerance=1e3)
+
+    def _make_solver(self) -> NonlinearSolver:
+        beam = self.beam
+        Fb, Jb = beam.forms(beam.mode)
+        opts = self._solver_options or self.default_solver_options()
+        contributions = [self.contact]
+        if self.wall is None:
+            F, u, J, bcs = [Fb], [beam.w], [[Jb]], list(beam.bcs)
+        else:
+            w = self.wall
+            F = [Fb, w.residual_form(dynamic=True)]
+            u = [beam.w, w.U]
+            J = [[Jb, None], [None, w.jacobian_form(dynamic=True)]]
+            bcs = list(beam.bcs) + list(w.bcs)
+            contributions += w.contributions()
+        return NonlinearSolver(F, u, J=J, bcs=bcs, contributions=contributions, options=opts,
+                               prefix=f"{self.prefix}{id(self)}_")
+
+    def release_hub(self) -> None:
+        """Remove the pusher's condition on the hub (final pole release); rebuilds the solver.
+
+        The contact history (tangential tractions) is carried over.
+        """
+        if not self.hub_held:
+            return
+        snap = self.contact.snapshot()
+        self.beam.clear_conditions()
+        self.solver.destroy()
+        self.hub_held = False
+        self.solver = self._make_solver()  # re-attaches the contact (new Dirichlet set)
+        self.contact.restore(snap)
+
+    # --------------------------------------------------------------- Steppable
+    def snapshot(self) -> dict:
+        """The committed state of every part."""
+        return {"beam": self.beam.snapshot(), "wall": None if self.wall is None else self.wall.snapshot(),
+                "contact": self.contact.snapshot(), "wall_active": self.wall_active.copy(),
+                "increment": self._last_increment}
+
+    def restore(self, snap: dict) -> None:
+        """Return to a :meth:`snapshot`."""
+        self.beam.restore(snap["beam"])
+        if self.wall is not None:
+            self.wall.restore(snap["wall"])
+        self.contact.restore(snap["contact"])
+        self._last_increment = snap["increment"]
+        if not np.array_equal(self.wall_active, snap["wall_active"]):
+            self.wall_active[:] = snap["wall_active"]
+            self._apply_wall_exclusions()
+
+    def prepare(self, t: float, dt: float) -> None:
+        """Prescribed values at ``t`` (hub, catheter, time step)."""
+        self.beam.prepare(t, dt)
+        if self.wall is not None:
+            self.wall.set_time_step(dt)
+        radius, tip = self.catheter_path(t)
+        self.catheter.set_state(radius_mm=float(radius), tip_mm=float(tip))
+
+    def predict(self, dt: float) -> None:
+        """Initial guess of Newton: the last committed increment, scaled to ``dt``.
+
+        Translations, rotation increments and the wall unknown are
+        extrapolated linearly from the last accepted step (a consistent pair
+        of displacement and rotation increments). For smooth motions
+        (crimping, retraction, sliding) this removes most of the first
+        residual; before the first step nothing is predicted.
+        """
+        if self._last_increment is None:
+            return
+        ratio = dt / self._last_increment["dt"]
+        b = self.beam
+        w = b.w.x.array.reshape(-1, 6)
+        w[:, :3] = b.u_n.x.array.reshape(-1, 6)[:, :3] + ratio * self._last_increment["u"]
+        w[:, 3:] = ratio * self._last_increment["theta"]
+        if self.wall is not None:
+            self.wall.U.x.array[:] = self.wall.U_n.x.array + ratio * self._last_increment["wall"]
+
+    def _store_increment(self, dt: float) -> None:
+        b = self.beam
+        w = b.w.x.array.reshape(-1, 6)
+        inc = {"dt": float(dt), "u": w[:, :3] - b.u_n.x.array.reshape(-1, 6)[:, :3], "theta": w[:, 3:].copy()}
+        if self.wall is not None:
+            inc["wall"] = self.wall.U.x.array - self.wall.U_n.x.array
+        self._last_increment = inc
+
+    def step(self, t: float, dt: float) -> SolveReport:
+        """Solve the state at ``t`` from the committed state at ``t - dt``."""
+        self.prepare(t, dt)
+        if self.use_predictor:
+            self.predict(dt)
+        tic = time.perf_counter()
+        c0 = self._contact_time()
+        report = self.solver.solve()
+        self.timers["solve_s"] += time.perf_counter() - tic
+        self.timers["linear_s"] += report.time_linear_s
+        dc = self._contact_time() - c0
+        self.timers["contact_s"] += dc
+        self.timers["assembly_s"] += report.time_residual_s + report.time_jacobian_s - dc
+        self.newton_iterations += report.iterations
+        self._last_report = report
+        return report
+
+    def _contact_time(self) -> float:
+        s = self.contact.stats
+        return s["time_gather_s"] + s["time_search_s"] + s["time_eval_s"] + s["time_assembly_s"]
+
+    def check(self, report: SolveReport) -> str | None:
+        """Reject non-finite states, too large rotation increments or penetrations."""
+        reason = self.beam.check(report)
+        if reason is None and self.wall is not None:
+            reason = self.wall.check(report)
+        if reason is not None:
+            return reason
+        state = self.contact.state()
+        pen = float(state.summary["max_penetration_mm"])
+        if pen > self.max_penetration_mm:
+            worst = max(state.summary["pairs"].items(), key=lambda kv: kv[1]["max_penetration_mm"])[0]
+            return f"penetration {pen:.3g} mm ({worst}) > {self.max_penetration_mm:.3g} mm"
+        return None
+
+    def commit(self, t: float, dt: float) -> None:
+        """Accept the step: histories of the beam, wall and contact; new wire-wall activations."""
+        tic = time.perf_counter()
+        self._store_increment(dt)
+        self.beam.commit(t, dt)
+        if self.wall is not None:
+            self.wall.commit(t, dt)
+        self.last_state = self.contact.commit()
+        if self.wall_activation:
+            self.update_wall_activation()
+        self.timers["commit_s"] += time.perf_counter() - tic
+
+    # ----------------------------------------------------- wire-wall activation
+    def inside_catheter(self, points: np.ndarray) -> np.ndarray:
+        """Points shielded by the catheter: proximal of the tip and within the tube's outer radius."""
+        c = self.catheter
+        w = np.asarray(points, dtype=float) - c.axis_point
+        z = w @ c.axis_direction
+        rho = np.linalg.norm(w - z[:, None] * c.axis_direction, axis=1)
+        return (z <= c.tip_mm) & (rho < c.radius_mm + 0.5 * c.wall_thickness_mm)
+
+    def update_wall_activation(self) -> bool:
+        """Switch wire-wall contact on for points that left the catheter on the lumen side (collective).
+
+        A wire point becomes active the first time it is outside the
+        catheter and either farther than 1 mm from the wall or on its lumen
+        side with a positive gap; it stays active. Points that left the
+        catheter on the wrong side of the wall stay inactive until they enter
+        the lumen. Returns whether the set changed.
+        """
+        x = self.beam.vertex_positions()
+        cand = ~self.wall_active & ~self._hub_mask & ~self.inside_catheter(x)
+        idx = np.flatnonzero(cand)
+        changed_local = False
+        if len(idx):
+            wall = self.walls[0]
+            d, _, _ = self.contact.wall_distance(wall, x[idx], max_distance_mm=1.0)
+            lumen_side = -self.wall.outward_sign * d  # > 0 in the lumen
+            gap = self.wire_radius_mm + 0.5 * wall.thickness_mm
+            ok = ~np.isfinite(d) | (lumen_side > gap)
+            if ok.any():
+                self.wall_active[idx[ok]] = True
+                changed_local = True
+        changed = self.comm.allreduce(changed_local, op=MPI.LOR)
+        if changed:
+            self._apply_wall_exclusions()
+        return changed
+
+    def _apply_wall_exclusions(self) -> None:
+        if self.wall is None:
+            return
+        excluded = np.flatnonzero(~self.wall_active).astype(np.int32)
+        self.contact.set_excluded_vertices(self.wires, WIRE_WALL, excluded)
+
+    # ---------------------------------------------------------------- queries
+    def hub_position(self) -> np.ndarray:
+        """Current hub position (mm), on every rank."""
+        x = self.beam.vertex_positions()
+        owned = self.hub_vertices[self.hub_vertices < self.beam.owned_vertices]
+        local = x[owned[0]] if len(owned) else None
+        vals = [v for v in self.comm.allgather(local) if v is not None]
+        return np.asarray(vals[0], dtype=float)
+
+    def kinetic_energy(self) -> float:
+        """Kinetic energy of the device and the wall (N mm = mJ), committed velocities."""
+        e = self.beam.kinetic_energy()
+        if self.wall is not None:
+            e += self.wall.kinetic_energy()
+        return e
+
+    def info(self, rec) -> StepInfo:
+        """History values of the last committed step (collective)."""
+        st = self.last_state if self.last_state is not None else self.contact.state()
+        s = st.summary
+        pairs = {k: int(v["active_points"]) for k, v in s["pairs"].items()}
+        area = float(sum(s["wall_contact_area_mm2"].values())) if s["wall_contact_area_mm2"] else 0.0
+        fwall = float(s["pairs"].get(WIRE_WALL, {}).get("normal_force_N", 0.0))
+        return StepInfo(t=rec.t, dt=rec.dt, iterations=rec.iterations, residual_N=rec.residual,
+                        contact_area_mm2=area, active_pairs=int(sum(pairs.values())), active_by_type=pairs,
+                        max_penetration_mm=float(s["max_penetration_mm"]), kinetic_energy_mJ=self.kinetic_energy(),
+                        wall_contact_force_N=fwall, hub_position=self.hub_position())
+
+    def destroy(self) -> None:
+        """Free the PETSc objects of the solver."""
+        self.solver.destroy()
+
+
+def finite_or_nan(v: float) -> float:
+    """``v`` if finite, else NaN (for JSON-friendly history values)."""
+    return float(v) if math.isfinite(v) else float("nan")

@@ -1,0 +1,43 @@
+"""Deployment parameters and presets: values, validation, overrides."""
+
+from __future__ import annotations
+
+import pytest
+
+from contour_fenicsx.deploy.protocol import CATHETER_0021_RADIUS_MM, CATHETER_0027_RADIUS_MM, PRESETS, \
+    DeploymentParameters, preset
+from contour_fenicsx.errors import InputError
+
+
+def test_presets_and_their_catheters():
+    assert set(PRESETS) == {"quick", "standard", "full"}
+    assert PRESETS["quick"].wires_per_layer == 12 and PRESETS["full"].wires_per_layer == 72
+    assert PRESETS["quick"].catheter_radius_mm == pytest.approx(0.5 * 0.021 * 25.4, rel=1e-3)
+    assert PRESETS["full"].catheter_radius_mm == CATHETER_0027_RADIUS_MM
+    # 2 x 72 wires pass the lumen twice: their section would fill 90 % of a 0.021" lumen
+    import math
+
+    wire = 2 * 144 * math.pi * 0.015**2
+    assert wire / (math.pi * CATHETER_0021_RADIUS_MM**2) > 0.85
+    assert wire / (math.pi * CATHETER_0027_RADIUS_MM**2) < 0.6
+    for name, p in PRESETS.items():
+        assert p.preset == name
+
+
+def test_overrides_and_bad_values_are_refused_with_the_name():
+    p = preset("quick", wires_per_layer=8, friction="r", release_height_mm=None)
+    assert p.wires_per_layer == 8 and p.friction == "r" and p.release_height_mm == PRESETS["quick"].release_height_mm
+    with pytest.raises(InputError, match="friction must be one of"):
+        DeploymentParameters(friction="p2")
+    with pytest.raises(InputError, match="wires_per_layer"):
+        DeploymentParameters(wires_per_layer=2)
+    with pytest.raises(InputError, match="catheter_radius_mm"):
+        DeploymentParameters(catheter_radius_mm=-0.2)
+    with pytest.raises(InputError, match="release_height_mm"):
+        DeploymentParameters(release_height_mm=float("nan"))
+    with pytest.raises(InputError, match="unknown preset"):
+        preset("huge")
+    with pytest.raises(InputError, match="unknown deployment parameters: colour"):
+        preset("quick", colour="red")
+    with pytest.raises(InputError, match="max_release_time_s"):
+        DeploymentParameters(release_time_s=3.0, max_release_time_s=1.0)

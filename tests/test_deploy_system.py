@@ -1,0 +1,185 @@
+"""The coupled device system of the staged release: beams, catheter and contact in one steppable model."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from contour_fenicsx.beam.model import BeamModel, NewmarkParameters, RayleighDamping
+from contour_fenicsx.beam.sections import BeamSection
+from contour_fenicsx.contact import WIRE_CATHETER, WIRE_WIRE, CatheterLumen, default_laws
+from contour_fenicsx.deploy.system import DeviceSystem
+from contour_fenicsx.errors import InputError
+from contour_fenicsx.meshes.braid import BraidParameters, build_braid_mesh
+from contour_fenicsx.solvers import AdaptiveStepper, StepperOptions
+
+PARAMS = BraidParameters(wires_per_layer=4)
+R_WIRE = 0.5 * PARAMS.wire_diameter_mm
+
+
+def _system(comm, *, shrink_mm: float):
+    bm = build_braid_mesh(PARAMS, comm=comm, merge_hub=True, with_diagnostics=False)
+    beam = BeamModel(bm.mesh, BeamSection.circular(PARAMS.wire_diameter_mm), vertex_tags=bm.vertex_tags,
+                     cell_tags=bm.wire_tags, reference_normal=bm.normals,
+                     dynamics=NewmarkParameters.from_spectral_radius(0.9),
+                     damping=RayleighDamping(alpha_per_s=2e6), max_rotation_increment=0.5)
+    beam.set_mode("dynamic")
+    hub = bm.proximal_pole.mean(axis=0)
+    d = bm.distal_pole.mean(axis=0) - hub
+    d /= np.linalg.norm(d)
+    x = bm.geometry.x if bm.geometry is not None else None
+    r_max = comm.bcast(None if x is None else float(np.max(np.linalg.norm((x - hub) - np.outer((x - hub) @ d, d),
+                                                                         axis=1))), root=0)
+    r0 = r_max + R_WIRE + 0.002
+    cath = CatheterLumen(hub - d, d, r0, 40.0)
+    laws = default_laws(wire_radius_mm=R_WIRE)
+    laws.scale_penalties(0.01, pair_types=[WIRE_CATHETER])
+    laws.scale_penalties(0.1, pair_types=[WIRE_WIRE])
+    for k in laws.pair_types():
+        laws.set(k, dataclasses.replace(laws[k], smoothing_mm=0.2 * R_WIRE))
+    system = DeviceSystem(beam, wire_tags=bm.wire_tags, vertex_tags=bm.vertex_tags, wire_radius_mm=R_WIRE,
+                          catheter=cath, laws=laws, hub_path=lambda t: np.zeros(3),
+                          catheter_path=lambda t: (r0 - shrink_mm * t, 40.0), max_penetration_mm=R_WIRE)
+    return system, hub, d, r0
+
+
+def _radii(system, hub, d):
+    x = system.beam.vertex_positions()[: system.beam.owned_vertices]
+    w = x - hub
+    return np.linalg.norm(w - np.outer(w @ d, d), axis=1)
+
+
+@pytest.mark.mpi
+def test_a_shrinking_catheter_squeezes_the_braid_with_the_hub_held(comm):
+    from mpi4py import MPI
+
+    shrink = 0.1
+    system, hub, d, r0 = _system(comm, shrink_mm=shrink)
+    recs = AdaptiveStepper(system, StepperOptions(dt_initial=0.25, dt_min=1e-3, dt_max=0.25), label="crimp").run(0.0, 1.0)
+    assert recs and recs[-1].t == pytest.approx(1.0)
+    rho = comm.allreduce(float(np.max(_radii(system, hub, d), initial=0.0)), op=MPI.MAX)
+    # every wire point is inside the shrunk lumen (centreline + radius within it, up to the penetration bound)
+    assert rho + R_WIRE <= r0 - shrink + system.max_penetration_mm
+    s = system.last_state.summary
+    assert s["pairs"][WIRE_CATHETER]["active_points"] > 0
+    assert s["max_penetration_mm"] < system.max_penetration_mm
+    np.testing.assert_allclose(system.hub_position(), hub, atol=1e-12)  # the hub is held by the pusher
+    info = system.info(recs[-1])
+    assert info.active_pairs >= s["pairs"][WIRE_CATHETER]["active_points"]
+    assert set(system.timers) >= {"solve_s", "linear_s", "assembly_s", "contact_s"}
+    # snapshot / restore round trip through a trial step
+    snap = system.snapshot()
+    x0 = system.beam.vertex_positions().copy()
+    system.step(1.25, 0.25)
+    system.restore(snap)
+    np.testing.assert_allclose(system.beam.vertex_positions(), x0, atol=1e-14)
+    # the pole release removes the pusher's condition and keeps the contact history
+    system.release_hub()
+    assert not system.hub_held and system.beam.bcs == []
+    system.destroy()
+
+
+def test_the_system_needs_a_merged_hub(comm):
+    bm = build_braid_mesh(PARAMS, comm=comm, with_diagnostics=False)
+    beam = BeamModel(bm.mesh, BeamSection.circular(PARAMS.wire_diameter_mm), vertex_tags=bm.vertex_tags,
+                     cell_tags=bm.wire_tags, reference_normal=bm.normals)
+    # without merge_hub the hub ends are separate vertices: the HUB tag exists, so check the vertex count instead
+    with pytest.raises(InputError, match="merge_hub"):
+        DeviceSystem(beam, wire_tags=bm.wire_tags, vertex_tags=bm.vertex_tags, wire_radius_mm=R_WIRE,
+                     catheter=CatheterLumen([0, 0, 0], [0, 1, 0], 1.0, 5.0), laws=default_laws(wire_radius_mm=R_WIRE),
+                     hub_path=lambda t: np.zeros(3), catheter_path=lambda t: (1.0, 5.0), max_penetration_mm=R_WIRE)
+
+
+def _crimped_a_little(comm):
+    system, hub, d, r0 = _system(comm, shrink_mm=0.1)
+    AdaptiveStepper(system, StepperOptions(dt_initial=0.25, dt_min=1e-3, dt_max=0.25), label="crimp").run(0.0, 1.0)
+    return system
+
+
+def _by_input_index(comm, beam, values):
+    k = np.concatenate(comm.allgather(beam.vertex_input_index[: beam.owned_vertices]))
+    v = np.concatenate(comm.allgather(values[: beam.owned_vertices]))
+    order = np.argsort(k)
+    return k[order], v[order]
+
+
+@pytest.mark.mpi
+def test_crimped_state_reloads_onto_a_rigidly_placed_braid(comm):
+    """The crimped-state file (any rank count) loads onto the moved braid: positions move rigidly,
+    strain and kinetic energy are unchanged."""
+    from pathlib import Path
+    import tempfile
+
+    from contour_fenicsx.deploy.state import load_beam_state, save_beam_state
+    from contour_fenicsx.meshes.braid import RigidTransform
+
+    system = _crimped_a_little(comm)
+    beam = system.beam
+    e0, k0 = beam.strain_energy(), beam.kinetic_energy()
+    assert e0 > 0 and k0 > 0
+    keys, x0 = _by_input_index(comm, beam, beam.vertex_positions())
+    folder = comm.bcast(tempfile.mkdtemp() if comm.rank == 0 else None, root=0)
+    path = Path(folder) / "crimped.npz"
+    save_beam_state(path, beam, meta={"what": "test"})
+    system.destroy()
+    T = RigidTransform.about_axis([1.0, 2.0, 0.5], 0.8, centre=[0.3, -1.0, 2.0]).then(
+        RigidTransform(np.eye(3), [5.0, -2.0, 1.0]))
+    bm = build_braid_mesh(PARAMS, comm=comm, merge_hub=True, with_diagnostics=False)
+    bm.transform(T)
+    placed = BeamModel(bm.mesh, BeamSection.circular(PARAMS.wire_diameter_mm), vertex_tags=bm.vertex_tags,
+                       cell_tags=bm.wire_tags, reference_normal=bm.normals,
+                       dynamics=NewmarkParameters.from_spectral_radius(0.9), damping=RayleighDamping(alpha_per_s=2e6))
+    placed.set_mode("dynamic")
+    meta = load_beam_state(path, placed, rotation=T.rotation)
+    assert meta["what"] == "test"
+    keys2, x2 = _by_input_index(comm, placed, placed.vertex_positions())
+    np.testing.assert_array_equal(keys, keys2)
+    np.testing.assert_allclose(x2, T.apply(x0), atol=1e-12)
+    assert placed.strain_energy() == pytest.approx(e0, rel=1e-9)
+    assert placed.kinetic_energy() == pytest.approx(k0, rel=1e-9)
+    with pytest.raises(InputError, match="does not match this mesh"):
+        other = build_braid_mesh(BraidParameters(wires_per_layer=5), comm=comm, merge_hub=True,
+                                 with_diagnostics=False)
+        load_beam_state(path, BeamModel(other.mesh, BeamSection.circular(0.03), dynamics=NewmarkParameters()))
+
+
+@pytest.mark.mpi
+def test_wire_wall_contact_switches_on_where_wires_leave_the_catheter(comm):
+    """Inside the catheter no wire point touches the wall; once the tip has moved behind them, all but the hub may."""
+    from mpi4py import MPI
+
+    from contour_fenicsx.wall.model import WallModel
+    from contour_fenicsx.wall.surfaces import sphere
+
+    bm = build_braid_mesh(PARAMS, comm=comm, merge_hub=True, with_diagnostics=False)
+    beam = BeamModel(bm.mesh, BeamSection.circular(PARAMS.wire_diameter_mm), vertex_tags=bm.vertex_tags,
+                     cell_tags=bm.wire_tags, reference_normal=bm.normals,
+                     dynamics=NewmarkParameters.from_spectral_radius(0.9), damping=RayleighDamping(alpha_per_s=2e6))
+    beam.set_mode("dynamic")
+    sm = sphere(comm, radius=12.0, subdivisions=2)
+    sm.mesh.geometry.x[:] += bm.centre
+    wall = WallModel(sm.mesh, sm.cell_tags, sm.facet_tags)
+    wall.start_dynamics()
+    hub = bm.proximal_pole.mean(axis=0)
+    d = bm.distal_pole.mean(axis=0) - hub
+    d /= np.linalg.norm(d)
+    tip = lambda t: 40.0 if t < 0.5 else 0.5  # noqa: E731  (0.5 mm behind the hub: every wire point is out)
+    system = DeviceSystem(beam, wire_tags=bm.wire_tags, vertex_tags=bm.vertex_tags, wire_radius_mm=R_WIRE,
+                          catheter=CatheterLumen(hub - d, d, 4.0, 40.0), laws=default_laws(wire_radius_mm=R_WIRE),
+                          wall=wall, hub_path=lambda t: np.zeros(3), catheter_path=lambda t: (4.0, tip(t)),
+                          max_penetration_mm=R_WIRE)
+
+    def active():
+        return comm.allreduce(int(np.count_nonzero(system.wall_active[: beam.owned_vertices])), op=MPI.SUM)
+
+    for t in (0.25, 1.0):
+        rep = system.step(t, 0.25 if t < 0.5 else 0.75)
+        assert rep.converged and system.check(rep) is None
+        system.commit(t, 0.25 if t < 0.5 else 0.75)
+        if t < 0.5:
+            assert active() == 0
+    n_vertices = bm.mesh.topology.index_map(0).size_global
+    assert active() == n_vertices - 1  # all but the hub
+    system.destroy()
