@@ -183,3 +183,37 @@ def test_wire_wall_contact_switches_on_where_wires_leave_the_catheter(comm):
     n_vertices = bm.mesh.topology.index_map(0).size_global
     assert active() == n_vertices - 1  # all but the hub
     system.destroy()
+
+
+@pytest.mark.mpi
+def test_stage_checkpoint_round_trip_and_rank_count_check(comm):
+    """A stage checkpoint restores the whole system; a half-written one (no metadata) or another rank count is refused."""
+    import json
+    import tempfile
+    from pathlib import Path
+
+    from contour_fenicsx.deploy.state import load_stage_checkpoint, read_stage_meta, save_stage_checkpoint
+
+    system = _crimped_a_little(comm)
+    folder = Path(comm.bcast(tempfile.mkdtemp() if comm.rank == 0 else None, root=0))
+    x0 = system.beam.vertex_positions().copy()
+    h0 = system.contact.snapshot()["h_keys"].copy()
+    save_stage_checkpoint(folder, "settle", system, comm=comm, meta={"t": system.beam.t})
+    assert read_stage_meta(folder, "settle")["ranks"] == comm.size
+    system.step(1.25, 0.25)
+    system.commit(1.25, 0.25)
+    assert not np.allclose(system.beam.vertex_positions(), x0)
+    meta = load_stage_checkpoint(folder, "settle", system, comm=comm)
+    assert meta["t"] == pytest.approx(1.0)
+    np.testing.assert_allclose(system.beam.vertex_positions(), x0, atol=1e-14)
+    np.testing.assert_array_equal(system.contact.snapshot()["h_keys"], h0)
+    with pytest.raises(InputError, match="no complete checkpoint"):
+        load_stage_checkpoint(folder, "blooming", system, comm=comm)
+    comm.barrier()
+    if comm.rank == 0:
+        m = json.loads((folder / "settle.json").read_text())
+        (folder / "settle.json").write_text(json.dumps(dict(m, ranks=comm.size + 1)))
+    comm.barrier()
+    with pytest.raises(InputError, match=f"resume with mpirun -n {comm.size + 1}"):
+        load_stage_checkpoint(folder, "settle", system, comm=comm)
+    system.destroy()
