@@ -1,13 +1,20 @@
-"""Crimping prototype: the braid pulled into a shrinking rigid catheter, hub held (stage 0 of the release).
+"""Crimping prototype (stage 0 of the release), two ways of getting the braid into the lumen.
+
+* ``squeeze``: a coaxial rigid cylinder shrinks around the undeployed braid,
+  hub held (the issue's description);
+* ``pull``: the lumen has its final radius and the hub is pulled back into
+  it, so the braid enters over the rounded tip progressively, the way
+  devices are loaded into an introducer.
 
 Measures how far an implicit (Newmark, viscous-regularized) contact-resolved
 crimp of a reduced braid gets in a wall-clock budget: steps, step cuts,
-Newton iterations, time per iteration, the catheter radius reached and the
+Newton iterations, time per iteration, progress (catheter radius reached, or
+length pulled in and the share of the wire inside the lumen) and the
 largest penetration, for each configuration (exact penalty onset vs. the C1
 onset ``smoothing_mm``, penalty scaling, damping). Results go to
-``benchmarks/results/crimp.json``.
+``benchmarks/results/crimp.json`` (or ``--out``).
 
-    .venv/bin/python benchmarks/bench_crimp.py [--wires-per-layer 12] [--budget-s 150]
+    .venv/bin/python benchmarks/bench_crimp.py [--mode squeeze|pull] [--wires-per-layer 12] [--budget-s 150]
 
 Not a test: a measurement that says how far the staged deployment's first
 stage is from the time targets of issue 7 (see docs/deploy.md).
@@ -48,7 +55,7 @@ class _Budget(Exception):
 
 
 def crimp(name: str, *, wires_per_layer: int, budget_s: float, crimp_radius_mm: float, comm,
-          dt_max: float = 0.02) -> dict:
+          dt_max: float = 0.02, mode: str = "squeeze") -> dict:
     g0_r, ws, cs, alpha = CONFIGS[name]
     p = BraidParameters(wires_per_layer=wires_per_layer)
     r_wire = 0.5 * p.wire_diameter_mm
@@ -61,21 +68,43 @@ def crimp(name: str, *, wires_per_layer: int, budget_s: float, crimp_radius_mm: 
     hub = bm.proximal_pole.mean(axis=0)
     d = bm.distal_pole.mean(axis=0) - hub
     d /= np.linalg.norm(d)
-    r0 = 0.5 * p.device_diameter_mm + 0.1
-    cath = CatheterLumen(hub - d, d, r0, 40.0)
     laws = default_laws(wire_radius_mm=r_wire, mu=0.0)
     laws.scale_penalties(cs, pair_types=[WIRE_CATHETER])
     laws.scale_penalties(ws, pair_types=[WIRE_WIRE])
     for k in laws.pair_types():
         laws.set(k, dataclasses.replace(laws[k], smoothing_mm=g0_r * r_wire))
+    nc = bm.mesh.topology.index_map(1).size_local
+    c2v = bm.mesh.topology.connectivity(1, 0).array.reshape(-1, 2)[:nc]
+    seg = np.linalg.norm(beam.X_vertices[c2v[:, 1]] - beam.X_vertices[c2v[:, 0]], axis=1)
+    wire_length = comm.allreduce(float(seg.sum()), op=MPI.SUM) / p.n_wires
+    if mode == "squeeze":
+        r0 = 0.5 * p.device_diameter_mm + 0.1
+        cath = CatheterLumen(hub - d, d, r0, 40.0)
 
-    def path(t):
-        s = min(max(t, 0.0), 1.0)
-        s = s * s * (3 - 2 * s)
-        return r0 + (crimp_radius_mm - r0) * s, 40.0
+        def path(t):
+            s = min(max(t, 0.0), 1.0)
+            s = s * s * (3 - 2 * s)
+            return r0 + (crimp_radius_mm - r0) * s, 40.0
+
+        hub_path = lambda t: np.zeros(3)  # noqa: E731
+        pull = 0.0
+    else:
+        back = 30.0
+        tip = back - 0.15  # the tip face just proximal of the wires leaving the hub
+        r0 = crimp_radius_mm
+        cath = CatheterLumen(hub - back * d, d, r0, tip, wall_thickness_mm=0.2)
+        pull = 0.55 * wire_length
+        path = lambda t: (r0, tip)  # noqa: E731
+        hub_path = lambda t: -pull * min(max(t, 0.0), 1.0) * d  # noqa: E731
+
+    def progress(t):
+        x = beam.vertex_positions()
+        z = (x - cath.axis_point) @ d
+        inside = comm.allreduce(int(np.count_nonzero(z[: beam.owned_vertices] <= cath.tip_mm)), op=MPI.SUM)
+        return inside / bm.mesh.topology.index_map(0).size_global
 
     system = DeviceSystem(beam, wire_tags=bm.wire_tags, vertex_tags=bm.vertex_tags, wire_radius_mm=r_wire,
-                          catheter=cath, laws=laws, hub_path=lambda t: np.zeros(3), catheter_path=path,
+                          catheter=cath, laws=laws, hub_path=hub_path, catheter_path=path,
                           max_penetration_mm=r_wire)
     rows = []
     tic = time.perf_counter()
@@ -83,7 +112,9 @@ def crimp(name: str, *, wires_per_layer: int, budget_s: float, crimp_radius_mm: 
     def on_step(rec):
         st = system.last_state.summary
         rows.append({"t": rec.t, "dt": rec.dt, "iterations": rec.iterations, "cuts": rec.cuts,
-                     "catheter_radius_mm": path(rec.t)[0], "max_penetration_mm": st["max_penetration_mm"],
+                     "catheter_radius_mm": path(rec.t)[0], "pulled_mm": pull * rec.t,
+                     "fraction_of_vertices_in_lumen": progress(rec.t) if mode == "pull" else None,
+                     "max_penetration_mm": st["max_penetration_mm"],
                      "active_points": {k: v["active_points"] for k, v in st["pairs"].items()}})
         if time.perf_counter() - tic > budget_s:
             raise _Budget
@@ -101,7 +132,8 @@ def crimp(name: str, *, wires_per_layer: int, budget_s: float, crimp_radius_mm: 
     its = system.newton_iterations
     accepted = sum(r["iterations"] for r in rows)
     return {
-        "config": name, "smoothing_wire_radii": g0_r, "wire_wire_penalty_scale": ws,
+        "config": name, "mode": mode, "smoothing_wire_radii": g0_r, "wire_length_mm": wire_length,
+        "pull_length_mm": pull, "wire_wire_penalty_scale": ws,
         "catheter_penalty_scale": cs, "rayleigh_alpha_per_s": alpha, "dt_max": dt_max,
         "n_wires": p.n_wires, "n_cells": bm.mesh.topology.index_map(1).size_global, "outcome": outcome,
         "wall_time_s": wall, "accepted_steps": len(rows), "step_cuts": sum(r["cuts"] for r in rows),
@@ -110,6 +142,8 @@ def crimp(name: str, *, wires_per_layer: int, budget_s: float, crimp_radius_mm: 
         "timers_s": dict(system.timers),
         "crimp_fraction_reached": rows[-1]["t"] if rows else 0.0,
         "catheter_radius_reached_mm": rows[-1]["catheter_radius_mm"] if rows else r0,
+        "pulled_mm": rows[-1]["pulled_mm"] if rows else 0.0,
+        "fraction_of_vertices_in_lumen": rows[-1]["fraction_of_vertices_in_lumen"] if rows else None,
         "catheter_radius_start_mm": r0, "catheter_radius_target_mm": crimp_radius_mm,
         "max_penetration_mm": max((r["max_penetration_mm"] for r in rows), default=0.0),
         "wire_radius_mm": r_wire, "steps": rows,
@@ -123,28 +157,32 @@ def main() -> None:
     ap.add_argument("--crimp-radius-mm", type=float, default=0.3)
     ap.add_argument("--dt-max", type=float, default=0.02, help="largest step (fraction of the crimp path)")
     ap.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
+    ap.add_argument("--mode", choices=("squeeze", "pull"), default="squeeze")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "crimp.json"))
     a = ap.parse_args()
     comm = MPI.COMM_WORLD
     # compile the Numba kernels outside the budget (they are cached on disk afterwards)
-    crimp(a.configs[0], wires_per_layer=4, budget_s=5.0, crimp_radius_mm=a.crimp_radius_mm, comm=comm)
+    crimp(a.configs[0], wires_per_layer=4, budget_s=5.0, crimp_radius_mm=a.crimp_radius_mm, comm=comm, mode=a.mode)
     results = [crimp(c, wires_per_layer=a.wires_per_layer, budget_s=a.budget_s, crimp_radius_mm=a.crimp_radius_mm,
-                     comm=comm, dt_max=a.dt_max) for c in a.configs]
+                     comm=comm, dt_max=a.dt_max, mode=a.mode) for c in a.configs]
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
                                 cwd=Path(__file__).parent).stdout.strip()
     except OSError:
         commit = None
-    doc = {"benchmark": "crimp", "ranks": comm.size, "machine": platform.node(), "commit": commit,
+    doc = {"benchmark": "crimp", "mode": a.mode, "ranks": comm.size, "machine": platform.node(), "commit": commit,
            "budget_s": a.budget_s, "results": results}
     if comm.rank == 0:
         Path(a.out).parent.mkdir(parents=True, exist_ok=True)
         Path(a.out).write_text(json.dumps(doc, indent=1, default=float))
         for r in results:
-            print(f"{r['config']}: {r['outcome']}; {r['accepted_steps']} steps, {r['step_cuts']} cuts, "
+            where = (f"catheter radius {r['catheter_radius_start_mm']:.2f} -> {r['catheter_radius_reached_mm']:.3f} mm "
+                     f"(target {r['catheter_radius_target_mm']})" if r["mode"] == "squeeze" else
+                     f"pulled {r['pulled_mm']:.2f} of {r['pull_length_mm']:.2f} mm, "
+                     f"{100 * (r['fraction_of_vertices_in_lumen'] or 0):.0f} % of the vertices in the lumen")
+            print(f"{r['config']} ({r['mode']}): {r['outcome']}; {r['accepted_steps']} steps, {r['step_cuts']} cuts, "
                   f"{r['newton_iterations_total']} Newton its ({r['time_per_newton_iteration_s']:.3f} s each); "
-                  f"catheter radius {r['catheter_radius_start_mm']:.2f} -> {r['catheter_radius_reached_mm']:.3f} mm "
-                  f"(target {r['catheter_radius_target_mm']}); max penetration {r['max_penetration_mm']:.2e} mm")
+                  f"{where}; max penetration {r['max_penetration_mm']:.2e} mm")
 
 
 if __name__ == "__main__":
