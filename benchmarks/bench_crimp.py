@@ -50,6 +50,10 @@ CONFIGS = {
 }
 
 
+#: Step rows kept in the results file (evenly spaced, plus the last one).
+MAX_ROWS = 200
+
+
 class _Budget(Exception):
     pass
 
@@ -146,7 +150,8 @@ def crimp(name: str, *, wires_per_layer: int, budget_s: float, crimp_radius_mm: 
         "fraction_of_vertices_in_lumen": rows[-1]["fraction_of_vertices_in_lumen"] if rows else None,
         "catheter_radius_start_mm": r0, "catheter_radius_target_mm": crimp_radius_mm,
         "max_penetration_mm": max((r["max_penetration_mm"] for r in rows), default=0.0),
-        "wire_radius_mm": r_wire, "steps": rows,
+        "wire_radius_mm": r_wire, "steps_recorded_every": max(1, len(rows) // MAX_ROWS),
+        "steps": rows[:: max(1, len(rows) // MAX_ROWS)] + rows[-1:],
     }
 
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -51,7 +51,6 @@ class StepInfo:
     kinetic_energy_mJ: float
     wall_contact_force_N: float
     hub_position: np.ndarray
-    times: dict = field(default_factory=dict)
 
 
 class DeviceSystem:
