@@ -12,7 +12,8 @@ Two kinds of files:
   last, so a half-written checkpoint is never taken for a complete one.
   They resume on the same number of ranks (the partition is rebuilt
   identically from the same inputs); a different count is refused with a
-  clear message.
+  clear message. They are Python pickles: load only checkpoints this
+  program wrote (a run's own ``--out`` folder).
 """
 
 from __future__ import annotations
@@ -30,8 +31,6 @@ from contour_fenicsx.errors import InputError
 from contour_fenicsx.io.checkpoint import load_checkpoint, save_checkpoint
 from contour_fenicsx.io.results import atomic_write_bytes, atomic_write_text
 
-#: Beam fields that are material (unchanged by a rigid rotation of the device).
-_MATERIAL = ("kappa_n", "Gamma_p", "K_p", "W_n", "A_n", "Gamma_n", "Gdot_n", "Gddot_n", "Kdot_n", "Kddot_n")
 #: Beam quadrature fields of spatial triads (rotate as ``Q Lambda``).
 _TRIADS = ("Lambda_n", "Lambda_nM")
 #: Nodal fields whose first three components are spatial vectors.
@@ -54,6 +53,8 @@ def save_beam_state(path: str | Path, beam, *, meta: dict) -> None:
     """Write the committed beam state (collective; ``dtheta`` must be zero, i.e. after a commit)."""
     if beam.degree != 1:
         raise InputError("crimped-state files need a degree-1 beam")
+    if np.abs(beam.w.x.array.reshape(-1, 6)[:, 3:]).max(initial=0.0) != 0.0:
+        raise InputError("save_beam_state needs a committed state (rotation increments zero); commit the step first")
     arrays = beam.snapshot().arrays
     vertex_fields = {}
     for k in _NODAL:
