@@ -293,3 +293,18 @@ def test_smoothed_onset_is_c1_and_shifts_eq10_by_half_the_band():
     slope_out = (tn(-g0 - 3 * h) - tn(-g0 - h)) / (2 * h)
     assert slope_in == pytest.approx(eps, rel=1e-4) and slope_out == pytest.approx(eps, rel=1e-4)  # ... and slope
     assert tn(-1e-6 * g0) < 1e-9 * eps * g0  # no jump at first touch
+
+
+def test_penalty_potential_is_the_integral_of_the_normal_law():
+    """d(potential)/d(penetration) = t_n for the exact and the smoothed onset (the penalty energy of the output)."""
+    from contour_fenicsx.contact.laws import penalty_potential
+
+    eps, g0 = 100.0, 0.01
+    p = np.linspace(-0.005, 0.05, 2001)
+    for width, tn in ((0.0, eps * np.maximum(p, 0.0)),
+                      (g0, np.where(p < g0, eps * np.maximum(p, 0) ** 2 / (2 * g0), eps * (p - 0.5 * g0)))):
+        e = penalty_potential(p, eps, width)
+        assert np.all(e[p <= 0] == 0.0)
+        de = np.gradient(e, p)
+        np.testing.assert_allclose(de[5:-5], tn[5:-5], atol=1e-3 * eps * p.max())
+    np.testing.assert_allclose(penalty_potential(0.02, eps), 0.5 * eps * 0.02**2)

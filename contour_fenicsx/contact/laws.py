@@ -213,6 +213,24 @@ class ContactLaws:
                 for k, v in sorted(self._laws.items())}
 
 
+def penalty_potential(penetration_mm, eps_n, g0_mm=0.0):
+    """Potential of the normal law per unit weight (eq. 11), elementwise.
+
+    ``eps/2 p^2`` for ``p = -g > 0`` (0 for ``p <= 0``); with a C1 onset of
+    width ``g0`` (``ContactLaw.smoothing_mm``) ``eps p^3 / (6 g0)`` for
+    ``p < g0`` and ``eps (p^2/2 - g0 p/2 + g0^2/6)`` beyond, whose derivative
+    is the smoothed traction.
+    """
+    import numpy as np
+
+    p = np.maximum(np.asarray(penetration_mm, dtype=float), 0.0)
+    eps = np.asarray(eps_n, dtype=float)
+    g0 = np.broadcast_to(np.asarray(g0_mm, dtype=float), p.shape)
+    band = (g0 > 0) & (p < g0)
+    safe = np.where(g0 > 0, g0, 1.0)
+    return eps * np.where(band, p**3 / (6.0 * safe), 0.5 * p**2 - 0.5 * g0 * p + g0**2 / 6.0)
+
+
 def wire_wire_penalties(*, wire_radius_mm: float, wire_E_MPa: float) -> tuple[float, float]:
     """Default wire-wire penalties (point N/mm, line N/mm^2), scaled to the wire.
 

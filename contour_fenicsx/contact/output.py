@@ -16,6 +16,7 @@ import numpy as np
 import dolfinx
 
 from contour_fenicsx.contact import _kernels as K
+from contour_fenicsx.contact.laws import penalty_potential
 
 
 @dataclass
@@ -89,15 +90,17 @@ class ContactState:
         names = sorted(set(eng.laws.pair_types()) | set(ptype.tolist()))
         fn = st.normal_force_N
         ft = np.linalg.norm(st.tangential_force_N, axis=1) if len(fn) else np.zeros(0)
-        # penalty energy sum(weight * eps/2 <-g>^2) = sum(weight * t_n^2 / (2 eps))
+        # penalty energy sum(weight * eps/2 <-g>^2) (eq. 11; C1 onset: see penalty_potential)
         eps = np.ones(len(fn))
+        g0 = np.zeros(len(fn))
         for name in set(ptype.tolist()):
             law = eng.laws[name]
             m = ptype == name
             eps[m] = law.penalty_line_N_per_mm2
+            g0[m] = law.smoothing_mm
             mp = m & (st.kind == K.KIND_POINT)
             eps[mp] = max(law.penalty_point_N_per_mm, 1e-300)
-        e_pen = st.weight * st.normal_traction**2 / (2.0 * eps)
+        e_pen = st.weight * penalty_potential(-st.gap_mm, eps, g0)
         summary["penalty_energy_mJ"] = comm.allreduce(float(e_pen.sum()), op=MPI.SUM)
         for name in names:
             m = ptype == name
