@@ -78,6 +78,12 @@ class VolumeControl:
         pc.setType("lu")
         pc.setFactorSolverType("mumps")
         self._ksp.setOperators(self._A)
+        # as in NonlinearSolver: more MUMPS workspace (parallel factorizations with delayed pivots
+        # can exceed the estimate) and null-pivot detection
+        pc.setFactorSetUpSolverType()
+        factor = pc.getFactorMatrix()
+        factor.setMumpsIcntl(14, 200)
+        factor.setMumpsIcntl(24, 1)
 
     def volume(self) -> float:
         """Current enclosed volume."""
@@ -113,6 +119,11 @@ class VolumeControl:
             self._ksp.setOperators(self._A)
             self._ksp.solve(self._R, self._a)
             self._ksp.solve(self._fv, self._b)
+            if self._ksp.getConvergedReason() < 0:
+                raise ConvergenceError(
+                    f"volume-controlled inflation: the linear solve failed (KSP reason "
+                    f"{self._ksp.getConvergedReason()}) at V = {V:.6g} mm^3; take smaller volume steps",
+                    diagnostics={"target_volume": target_volume, "volume": V})
             fa = self._fv.dot(self._a)
             fb = self._fv.dot(self._b)
             dp = (target_volume - V + fa) / fb
