@@ -96,6 +96,31 @@ class VolumeControl:
         vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         dolfinx.fem.petsc.set_bc(vec, self.model.bcs, x0=self.model.U.x.petsc_vec, alpha=-1.0)
 
+    def _linear_solves(self) -> None:
+        """``K a = R`` and ``K b = f_v``; a failed factorization is retried once with twice the workspace.
+
+        MUMPS reports too small a workspace estimate (INFOG(1) = -8, -9, -17
+        ... in parallel runs with delayed pivots) as a failed factorization;
+        its documented remedy is a larger ICNTL(14). Any other failure, or a
+        second one, raises with the MUMPS codes.
+        """
+        for attempt in (0, 1):
+            self._ksp.solve(self._R, self._a)
+            self._ksp.solve(self._fv, self._b)
+            reason = self._ksp.getConvergedReason()
+            if reason >= 0:
+                return
+            factor = self._ksp.getPC().getFactorMatrix()
+            infog = (factor.getMumpsInfog(1), factor.getMumpsInfog(2))
+            if attempt == 0 and infog[0] in (-8, -9, -11, -12, -13, -14, -15, -17, -19, -20):
+                factor.setMumpsIcntl(14, 400)
+                self._A.assemble()  # a new object state: the PC factorizes again, with the larger workspace
+                continue
+            raise ConvergenceError(
+                f"volume-controlled inflation: the linear solve failed (KSP reason {reason}, MUMPS INFOG(1:2) = "
+                f"{infog}); take smaller volume steps or check the constraints against rigid motion",
+                diagnostics={"ksp_reason": int(reason), "mumps_infog": [int(i) for i in infog]})
+
     def solve(self, target_volume: float) -> InflationPoint:
         """Newton to the state of enclosed volume ``target_volume`` from the current one."""
         m = self.model
@@ -117,13 +142,7 @@ class VolumeControl:
             dolfinx.fem.petsc.assemble_matrix(self._A, self._J, bcs=m.bcs, diag=1.0)
             self._A.assemble()
             self._ksp.setOperators(self._A)
-            self._ksp.solve(self._R, self._a)
-            self._ksp.solve(self._fv, self._b)
-            if self._ksp.getConvergedReason() < 0:
-                raise ConvergenceError(
-                    f"volume-controlled inflation: the linear solve failed (KSP reason "
-                    f"{self._ksp.getConvergedReason()}) at V = {V:.6g} mm^3; take smaller volume steps",
-                    diagnostics={"target_volume": target_volume, "volume": V})
+            self._linear_solves()
             fa = self._fv.dot(self._a)
             fb = self._fv.dot(self._b)
             dp = (target_volume - V + fa) / fb
