@@ -228,47 +228,20 @@ def wall_gaps(points: np.ndarray, anatomy, *, wire_radius_mm: float, wall_thickn
     mid-surface minus ``r_wire + t/2``; negative = penetration), mm."""
     from scipy.spatial import cKDTree
 
-    P = np.asarray(anatomy.points, dtype=float)
-    T = np.asarray(anatomy.triangles, dtype=np.int64)
+    from contour_fenicsx.contact import _kernels as K
+
+    P = np.ascontiguousarray(anatomy.points, dtype=float)
+    T = np.ascontiguousarray(anatomy.triangles, dtype=np.int64)
     tri = P[T]
     cen = tri.mean(axis=1)
     rad = np.max(np.linalg.norm(tri - cen[:, None, :], axis=2))
     tree = cKDTree(cen)
-    pts = np.asarray(points, dtype=float)
+    pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
     d0, _ = tree.query(pts)
-    out = np.empty(len(pts))
-    for i, p in enumerate(pts):
-        cand = tree.query_ball_point(p, d0[i] + rad)
-        out[i] = min(_point_triangle_distance(p, tri[k]) for k in cand)
-    return out - wire_radius_mm - 0.5 * wall_thickness_mm
-
-
-def _point_triangle_distance(p: np.ndarray, t: np.ndarray) -> float:
-    a, b, c = t
-    ab, ac, ap = b - a, c - a, p - a
-    d1, d2 = ab @ ap, ac @ ap
-    if d1 <= 0 and d2 <= 0:
-        return float(np.linalg.norm(ap))
-    bp = p - b
-    d3, d4 = ab @ bp, ac @ bp
-    if d3 >= 0 and d4 <= d3:
-        return float(np.linalg.norm(bp))
-    vc = d1 * d4 - d3 * d2
-    if vc <= 0 and d1 >= 0 and d3 <= 0:
-        return float(np.linalg.norm(p - (a + d1 / (d1 - d3) * ab)))
-    cp = p - c
-    d5, d6 = ab @ cp, ac @ cp
-    if d6 >= 0 and d5 <= d6:
-        return float(np.linalg.norm(cp))
-    vb = d5 * d2 - d1 * d6
-    if vb <= 0 and d2 >= 0 and d6 <= 0:
-        return float(np.linalg.norm(p - (a + d2 / (d2 - d6) * ac)))
-    va = d3 * d6 - d5 * d4
-    if va <= 0 and (d4 - d3) >= 0 and (d5 - d6) >= 0:
-        return float(np.linalg.norm(p - (b + (d4 - d3) / ((d4 - d3) + (d5 - d6)) * (c - b))))
-    den = 1.0 / (va + vb + vc)
-    v, w = vb * den, vc * den
-    return float(np.linalg.norm(p - (a + ab * v + ac * w)))
+    cand = tree.query_ball_point(pts, d0 + rad)
+    pairs = np.array([(i, k) for i, ks in enumerate(cand) for k in ks], dtype=np.int64).reshape(-1, 2)
+    dist, _, _ = K.points_to_triangles(pts, P, T, pairs)
+    return np.abs(dist) - wire_radius_mm - 0.5 * wall_thickness_mm
 
 
 def wire_lengths(geometry, x: np.ndarray | None = None) -> np.ndarray:
