@@ -15,11 +15,12 @@ import argparse
 import json
 import os
 import platform
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
 
 import contour_fenicsx  # noqa: F401  (dolfinx_solver first)
 
@@ -73,11 +74,7 @@ def main(argv=None) -> dict:
             "neck_rim_length_mm": round(sb["neck_rim_length_mm"], 4),
             "min_triangle_quality": round(sb["min_triangle_quality"], 3),
         })
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                cwd=Path(__file__).parent, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        commit = None
+    commit = git_commit(short=True)
     doc = {
         "benchmark": "anatomy generation and import",
         "command": " ".join([Path(sys.executable).name, *sys.argv]),

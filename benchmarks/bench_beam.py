@@ -28,10 +28,11 @@ import json
 import math
 import os
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
+
+from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
 
 import numpy as np
 
@@ -195,11 +196,7 @@ def main(argv=None) -> dict:
                 rows.append(row)
                 if comm.rank == 0:
                     print(json.dumps(row), file=sys.stderr, flush=True)
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                cwd=Path(__file__).parent, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        commit = None
+    commit = git_commit(short=True)
     result = {
         "benchmark": "beam Newton iteration cost",
         "command": "python " + " ".join([Path(sys.argv[0]).name if sys.argv else "bench_beam.py", *(argv or sys.argv[1:])]),

@@ -36,10 +36,11 @@ import json
 import math
 import os
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
+
+from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
 
 import numpy as np
 
@@ -60,11 +61,7 @@ T_WALL = 0.5
 
 
 def _machine() -> dict:
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                                cwd=Path(__file__).parent).stdout.strip()
-    except OSError:
-        commit = None
+    commit = git_commit()
     return {"platform": platform.platform(), "python": sys.version.split()[0], "cpus": os.cpu_count(),
             "processor": platform.processor(), "commit": commit, "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "load_average_at_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None}

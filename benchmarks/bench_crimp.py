@@ -26,9 +26,10 @@ import argparse
 import dataclasses
 import json
 import platform
-import subprocess
 import time
 from pathlib import Path
+
+from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
 
 import numpy as np
 
@@ -170,11 +171,7 @@ def main() -> None:
     crimp(a.configs[0], wires_per_layer=4, budget_s=5.0, crimp_radius_mm=a.crimp_radius_mm, comm=comm, mode=a.mode)
     results = [crimp(c, wires_per_layer=a.wires_per_layer, budget_s=a.budget_s, crimp_radius_mm=a.crimp_radius_mm,
                      comm=comm, dt_max=a.dt_max, mode=a.mode) for c in a.configs]
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                                cwd=Path(__file__).parent).stdout.strip()
-    except OSError:
-        commit = None
+    commit = git_commit()
     doc = {"benchmark": "crimp", "mode": a.mode, "ranks": comm.size, "machine": platform.node(), "commit": commit,
            "budget_s": a.budget_s, "results": results}
     if comm.rank == 0:

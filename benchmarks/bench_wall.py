@@ -30,11 +30,12 @@ import json
 import math
 import os
 import platform
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
 
 import numpy as np
 
@@ -71,11 +72,7 @@ def machine() -> dict:
 
 
 def commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                              cwd=Path(__file__).parent).stdout.strip()
-    except OSError:
-        return "unknown"
+    return git_commit() or "unknown"
 
 
 def _clock():

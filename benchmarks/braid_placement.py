@@ -15,10 +15,11 @@ import argparse
 import json
 import os
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
+
+from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
 
 import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
 from contour_fenicsx.meshes.braid import BraidParameters, braid_geometry
@@ -44,11 +45,7 @@ CASES = [
 
 
 def _machine() -> dict:
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                                cwd=Path(__file__).parent).stdout.strip()
-    except OSError:
-        commit = None
+    commit = git_commit()
     return {"platform": platform.platform(), "python": sys.version.split()[0], "cpus": os.cpu_count(),
             "processor": platform.processor(), "commit": commit,
             "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
