@@ -53,15 +53,25 @@ class DeploymentParameters:
             Factors on the default penalties of docs/contact.md.
         max_penetration_wire_radii: Converged steps that penetrate deeper
             (in wire radii) are rejected and cut.
-        radial_step_wire_radii: Largest catheter radius change per step
-            during crimping, in wire radii (contact-aware step bound).
         axial_step_mm: Largest catheter tip or hub travel per step during
             approach and blooming.
-        crimp_time_s, settle_time_s, approach_time_s, blooming_time_s,
+        crimp_time_s: Duration of the drive onto the crimped shape (stage 0,
+            part one; 40 steps).
+        crimp_twist_damping_s: Stiffness-proportional damping ``beta`` of the
+            wires on the way onto the crimped shape (see
+            :mod:`contour_fenicsx.deploy.crimp`).
+        crimp_settle_time_s: Settling against the catheter after the crimp
+            (stage 0, part two).
+        settle_time_s, approach_time_s, blooming_time_s,
             release_time_s: Stage durations (pseudo-seconds).
         max_release_time_s: Longest final settling before the run counts as
             not in equilibrium.
         kinetic_energy_tol_mJ: Equilibrium threshold on the kinetic energy.
+        newton_rtol: Relative Newton tolerance (on the first residual of the
+            step). With friction the residual of a step in the crimped state
+            stagnates at 1e-4 to 1e-3 of the first one (stick/slip changes
+            between iterations; measured on the 2 x 12 crimp, 21 N first
+            residual, 2e-3 N plateau); without friction it converges.
         newton_atol_N: Absolute Newton tolerance on the residual 2-norm (N and
             N mm over all dofs): 10 uN, about 1 % of a wire's contact force in
             the crimp; below it the contact residual stagnates (measured 7e-5 N
@@ -88,15 +98,17 @@ class DeploymentParameters:
     catheter_penalty_scale: float = 0.01
     wall_penalty_scale: float = 1.0
     max_penetration_wire_radii: float = 0.5
-    radial_step_wire_radii: float = 0.5
     axial_step_mm: float = 0.02
     crimp_time_s: float = 1.0
+    crimp_twist_damping_s: float = 0.01
+    crimp_settle_time_s: float = 0.002
     settle_time_s: float = 0.02
     approach_time_s: float = 0.1
     blooming_time_s: float = 1.0
     release_time_s: float = 0.2
     max_release_time_s: float = 2.0
     kinetic_energy_tol_mJ: float = 1e-9
+    newton_rtol: float = 1e-4
     newton_atol_N: float = 1e-5
     dt_min_s: float = 1e-7
     output_every: int = 10
@@ -108,13 +120,16 @@ class DeploymentParameters:
             raise InputError(f"friction must be one of {', '.join(FRICTION_CASES)}, got {self.friction!r}")
         positive = ("max_element_length_mm", "catheter_radius_mm", "catheter_wall_mm", "rayleigh_alpha_per_s",
                     "d1_damping_factor", "wire_wire_penalty_scale", "catheter_penalty_scale", "wall_penalty_scale",
-                    "max_penetration_wire_radii", "radial_step_wire_radii", "axial_step_mm", "crimp_time_s",
+                    "max_penetration_wire_radii", "axial_step_mm", "crimp_time_s", "crimp_settle_time_s",
                     "settle_time_s", "approach_time_s", "blooming_time_s", "release_time_s", "max_release_time_s",
-                    "kinetic_energy_tol_mJ", "newton_atol_N", "dt_min_s")
+                    "kinetic_energy_tol_mJ", "newton_rtol", "newton_atol_N", "dt_min_s")
         for n in positive:
             v = getattr(self, n)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(f"DeploymentParameters.{n} must be a positive number, got {v!r}")
+        if not (isinstance(self.crimp_twist_damping_s, (int, float)) and math.isfinite(self.crimp_twist_damping_s)
+                and self.crimp_twist_damping_s >= 0):
+            raise InputError(f"crimp_twist_damping_s must be a number >= 0, got {self.crimp_twist_damping_s!r}")
         for n in ("release_height_mm", "hub_final_offset_mm", "early_mu", "contact_smoothing_wire_radii"):
             v = getattr(self, n)
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
@@ -137,7 +152,7 @@ class DeploymentParameters:
 PRESETS: dict[str, DeploymentParameters] = {
     "quick": DeploymentParameters(preset="quick", wires_per_layer=12, max_element_length_mm=0.4),
     "standard": DeploymentParameters(preset="standard", wires_per_layer=36, max_element_length_mm=0.3,
-                                     radial_step_wire_radii=0.5),
+                                     catheter_radius_mm=CATHETER_0027_RADIUS_MM),
     # 2 x 72 wires x 2 passes of 30 um in the lumen: 0.20 mm^2 of wire in the 0.22 mm^2 lumen of a
     # 0.021" catheter (packing 0.9, impossible); the 0.027" catheter gives 0.55.
     "full": DeploymentParameters(preset="full", wires_per_layer=72, max_element_length_mm=0.3,

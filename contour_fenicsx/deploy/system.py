@@ -130,6 +130,11 @@ class DeviceSystem:
 
     # ------------------------------------------------------------------ solver
     def default_solver_options(self) -> SolverOptions:
+        """:meth:`options_for` this system's beam."""
+        return self.options_for(self.beam)
+
+    @staticmethod
+    def options_for(beam) -> SolverOptions:
         """The beam's tolerances on an AIJ matrix factorized by MUMPS (contact needs both).
 
         A Newton iteration whose residual grows 1000-fold stops the solve
@@ -138,7 +143,7 @@ class DeviceSystem:
         rebuild costs seconds (measured: 1.2 s instead of 5 ms per rebuild
         for the 2 x 12 crimp).
         """
-        b = self.beam.default_solver_options()
+        b = beam.default_solver_options()
         return SolverOptions(linear_solver="mumps", matrix_type="aij", atol=max(b.atol, 1e-11), rtol=1e-9,
                              update_atol=b.update_atol, max_iterations=12, line_search="basic",
                              divergence_tolerance=1e3)

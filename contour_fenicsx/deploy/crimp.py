@@ -1,0 +1,132 @@
+"""Stage 0, part one: driving the wires of the undeployed braid onto the crimped shape.
+
+The target is :func:`contour_fenicsx.meshes.braid_crimp.crimped_shape`; every
+vertex follows :func:`~contour_fenicsx.meshes.braid_crimp.crimp_path` (axial
+position, distance from the axis and azimuth interpolated) as a prescribed
+displacement while the rotations are solved for, so the wires carry the
+strains and triads of the crimped state when they arrive. The hub is held in
+place and orientation.
+
+Why the rotations need stiffness-proportional damping on the way: with
+every centreline point prescribed, the twist of the wires is the only
+freedom, and half-way (``s = 0.39`` for the 2 x 12 braid) all wires of the
+outer layer snap-twist by 1.4 rad at ``f = 0.05`` in one step of ``1e-5``
+(measured, static and mass-damped dynamic steps alike): the twist branch ends.
+A small ``beta`` (default 0.01 s, :class:`~contour_fenicsx.beam.RayleighDamping`)
+makes the snap a viscous motion the steps can follow; it is switched off
+again when the path ends.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from contour_fenicsx.beam.model import RayleighDamping
+from contour_fenicsx.errors import InputError
+from contour_fenicsx.meshes.braid import smoothstep
+from contour_fenicsx.meshes.braid_crimp import crimp_path, crimped_shape
+from contour_fenicsx.solvers import StepperOptions
+from contour_fenicsx.tags import HUB
+
+
+@dataclass
+class CrimpTarget:
+    """The crimped shape keyed by the reference positions of the merged-hub braid mesh (every rank).
+
+    Attributes:
+        x_ref: Reference vertex positions of the merged braid ``(n, 3)``, mm.
+        x_crimped: Their crimped positions, mm.
+        hub: Hub point, mm.
+        direction: Unit vector from the hub to the distal end.
+        length_mm: Crimped device length (hub to distal tip), mm.
+        summary: Cylinder radii and clearance of the shape (JSON-friendly).
+    """
+
+    x_ref: np.ndarray
+    x_crimped: np.ndarray
+    hub: np.ndarray
+    direction: np.ndarray
+    length_mm: float
+    summary: dict
+
+    @classmethod
+    def from_braid(cls, bm, *, lumen_radius_mm: float, gap_mm: float = 0.005) -> "CrimpTarget":
+        """Build from a ``build_braid_mesh(..., merge_hub=True)`` result (collective; geometry on rank 0)."""
+        comm = bm.comm
+        payload = None
+        if comm.rank == 0:
+            try:
+                g = bm.geometry
+                cs = crimped_shape(g, lumen_radius_mm=lumen_radius_mm, gap_mm=gap_mm)
+                hub_idx = np.flatnonzero(g.vertex_tag == HUB)
+                keep = np.ones(g.n_vertices, dtype=bool)
+                keep[hub_idx[1:]] = False
+                merged_hub = int(np.count_nonzero(keep[: hub_idx[0]]))
+                x_ref, x_c = g.x[keep].copy(), cs.x[keep].copy()
+                x_ref[merged_hub] = x_c[merged_hub] = g.proximal_pole.mean(axis=0)
+                payload = dict(x_ref=x_ref, x_c=x_c, hub=cs.hub, direction=cs.direction, length=cs.length_mm,
+                               summary={"cylinder_radii_mm": cs.cylinder_radii_mm.tolist(),
+                                        "cylinders_per_family": cs.cylinders_per_family,
+                                        "clearance_mm": cs.clearance_mm, "length_mm": cs.length_mm,
+                                        "lumen_radius_mm": cs.lumen_radius_mm})
+            except InputError as exc:
+                payload = {"error": str(exc)}
+        payload = comm.bcast(payload, root=0)
+        if "error" in payload:
+            raise InputError(payload["error"])
+        return cls(x_ref=payload["x_ref"], x_crimped=payload["x_c"], hub=np.asarray(payload["hub"]),
+                   direction=np.asarray(payload["direction"]), length_mm=float(payload["length"]),
+                   summary=payload["summary"])
+
+    def lookup(self, x: np.ndarray) -> np.ndarray:
+        """Crimped positions of reference points ``x`` (which must be vertices of the braid)."""
+        from scipy.spatial import cKDTree
+
+        if not hasattr(self, "_tree"):
+            self._tree = cKDTree(self.x_ref)
+        d, i = self._tree.query(np.asarray(x, dtype=float))
+        if len(d) and d.max() > 1e-8:
+            raise InputError(f"crimp target: point {x[int(np.argmax(d))]} is not a vertex of the braid the target "
+                             "was built for")
+        return self.x_crimped[i]
+
+    def displacement(self, *, t0: float, duration: float):
+        """``f(t, X)`` -> displacement along the crimp path, C1 in time from ``t0`` to ``t0 + duration``."""
+        cache: dict = {}
+
+        def f(t: float, X: np.ndarray) -> np.ndarray:
+            key = (X.shape, float(X.sum()))
+            if key not in cache:
+                cache[key] = self.lookup(X)
+            s = float(smoothstep((t - t0) / duration)) if duration > 0 else 1.0
+            return crimp_path(X, cache[key], s, hub=self.hub, direction=self.direction) - X
+
+        return f
+
+
+def drive_onto_crimped_shape(beam, target: CrimpTarget, *, t0: float, duration: float, twist_damping_s: float,
+                             steps: int = 40, on_step=None) -> list:
+    """Move ``beam`` (dynamic, merged-hub braid) along the crimp path; returns the step records.
+
+    The beam's conditions are cleared at the end (the hub is held again by
+    the coupled system) and its damping is restored.
+    """
+    if not (duration > 0 and twist_damping_s >= 0 and steps >= 1):
+        raise InputError("drive_onto_crimped_shape: need duration > 0, twist_damping_s >= 0, steps >= 1")
+    damping = beam.damping
+    beam.set_damping(RayleighDamping(alpha_per_s=damping.alpha_per_s, beta_s=twist_damping_s))
+    everything = np.arange(beam.n_vertices, dtype=np.int32)
+    beam.clear_conditions()
+    beam.prescribe(everything, displacement=target.displacement(t0=t0, duration=duration), rotation=np.zeros(3),
+                   components=(0, 1, 2))
+    beam.prescribe(HUB, rotation=np.zeros(3))
+    dt = duration / steps
+    try:
+        records = beam.solve_path(t0 + duration, StepperOptions(dt_initial=dt, dt_min=dt * 1e-4, dt_max=2 * dt),
+                                  label="crimp path", on_step=on_step)
+    finally:
+        beam.clear_conditions()
+        beam.set_damping(damping)
+    return records

@@ -1,0 +1,76 @@
+"""Stage 0 of the deployment: the braid driven onto the crimped shape, then settled in the catheter."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mpi4py import MPI
+
+from contour_fenicsx.deploy.crimp import CrimpTarget
+from contour_fenicsx.deploy.driver import Deployment
+from contour_fenicsx.deploy.protocol import preset
+from contour_fenicsx.deploy.state import load_beam_state
+from contour_fenicsx.meshes.braid import build_braid_mesh
+from contour_fenicsx.tags import HUB
+
+PARAMS = preset("quick", wires_per_layer=4, crimp_settle_time_s=5e-4)
+
+
+@pytest.fixture(scope="module")
+def crimped(tmp_path_factory):
+    comm = MPI.COMM_WORLD
+    folder = comm.bcast(str(tmp_path_factory.mktemp("crimp")) if comm.rank == 0 else None, root=0)
+    dep = Deployment(PARAMS, None, comm=comm)
+    path = dep.crimp(Path(folder) / "crimped_state.npz")
+    return dep, path
+
+
+def _radii(beam, hub, d):
+    w = beam.vertex_positions() - hub
+    return np.linalg.norm(w - np.outer(w @ d, d), axis=1), w @ d
+
+
+@pytest.mark.mpi
+def test_crimp_puts_every_wire_inside_the_catheter_with_the_hub_held(crimped):
+    dep, path = crimped
+    comm = dep.comm
+    assert path.is_file()
+    bm = build_braid_mesh(dep.braid_params, comm=comm, merge_hub=True, with_diagnostics=False)
+    beam = dep._beam(bm)
+    meta = load_beam_state(path, beam)
+    hub, d = np.asarray(meta["hub"]), np.asarray(meta["axis"])
+    rho, z = _radii(beam, hub, d)
+    r_w = dep.r_wire
+    rc = PARAMS.catheter_radius_mm
+    # the contact points (Gauss points) penetrate at most max_penetration_wire_radii; a vertex between two of them
+    # may stick out further (measured 11.7 um against 5.2 um at the Gauss points), but every centreline stays in
+    rho_max = comm.allreduce(float(rho.max(initial=0.0)), op=MPI.MAX)
+    assert rc - 2 * r_w < rho_max < rc
+    assert meta["crimped_shape"]["clearance_mm"] > 0
+    # a 7 mm braid folded into a 0.53 mm lumen: about half a wire long
+    L = comm.allreduce(float(z.max(initial=0.0)), op=MPI.MAX)
+    assert abs(L - meta["crimp_length_mm"]) < 1e-12
+    assert 10.0 < L < 13.0
+    assert abs(L - meta["crimped_shape"]["length_mm"]) < 0.5
+    hub_v = bm.vertex_tags.find(HUB)
+    x = beam.vertex_positions()
+    if len(hub_v):
+        assert np.allclose(x[hub_v], hub, atol=1e-12)
+    # the state carries the crimp's strain energy (wires straightened from the sphere)
+    assert beam.strain_energy() > 0.1
+    rec = meta["records"][0]
+    assert rec["name"] == "crimp" and rec["steps"] > 40 and rec["newton_iterations"] > rec["steps"]
+
+
+@pytest.mark.mpi
+def test_crimp_target_refuses_a_braid_that_does_not_fit():
+    from contour_fenicsx.errors import InputError
+    from contour_fenicsx.meshes.braid import BraidParameters
+
+    bm = build_braid_mesh(BraidParameters(wires_per_layer=36, max_element_length_mm=0.6), comm=MPI.COMM_WORLD,
+                          merge_hub=True, with_diagnostics=False)
+    with pytest.raises(InputError, match="does not fit"):
+        CrimpTarget.from_braid(bm, lumen_radius_mm=0.2667)
