@@ -56,29 +56,32 @@ class _Budget(Exception):
     pass
 
 
-def _largest_residuals(system, n: int = 6) -> dict:
-    """Residual of the last committed state at a tiny step: its norm and where its largest entries sit.
+def _largest_residuals(system, dt: float, n: int = 6) -> dict:
+    """Retry the failing step once and report where its last residual sits (serial: local numbering).
 
-    Serial only (the entries are looked up in the local numbering).
+    Returns the residual norms of that Newton solve and the largest entries
+    of its final residual (component 0-2 translations, 3-5 rotations; axial
+    position from the hub and distance from the axis of their vertex).
     """
     beam = system.beam
-    t = beam.t
-    system.prepare(t + 1e-9, 1e-9)
-    norm = system.solver.residual_norm()
-    if system.comm.size > 1:
-        return {"norm_N": norm}
-    b = system.solver.b.getArray(readonly=True)
-    node_vertex = {int(nd): v for v, nd in enumerate(beam._vertex_node)}
-    x = beam.vertex_positions()
-    c = system.catheter
-    top = []
-    for i in np.argsort(-np.abs(b))[:n]:
-        node, comp = divmod(int(i), 6)
-        w = x[node_vertex[node]] - c.axis_point
-        z = float(w @ c.axis_direction)
-        top.append({"component": comp, "R": float(b[i]), "z_mm": z - 1.0,
-                    "rho_mm": float(np.linalg.norm(w - z * c.axis_direction))})
-    return {"norm_N": norm, "largest": top, "tip_mm": float(c.tip_mm) - 1.0}
+    snap = system.snapshot()
+    rep = system.step(beam.t + dt, dt)
+    out = {"dt_s": dt, "residual_norms_N": [float(r) for r in rep.residual_norms]}
+    if system.comm.size == 1:
+        b = system.solver.b.getArray(readonly=True)
+        node_vertex = {int(nd): v for v, nd in enumerate(beam._vertex_node)}
+        x = beam.vertex_positions()
+        c = system.catheter
+        top = []
+        for i in np.argsort(-np.abs(b))[:n]:
+            node, comp = divmod(int(i), 6)
+            w = x[node_vertex[node]] - c.axis_point
+            z = float(w @ c.axis_direction)
+            top.append({"component": comp, "R": float(b[i]), "z_mm": z - 1.0,
+                        "rho_mm": float(np.linalg.norm(w - z * c.axis_direction))})
+        out.update(largest=top, tip_mm=float(c.tip_mm) - 1.0)
+    system.restore(snap)
+    return out
 
 
 def release(dep: Deployment, crimped: Path, meta: dict, name: str, *, budget_s: float, comm) -> dict:
@@ -105,7 +108,7 @@ def release(dep: Deployment, crimped: Path, meta: dict, name: str, *, budget_s: 
                           catheter_path=lambda t: (p.catheter_radius_mm, tip(t)),
                           max_penetration_mm=p.max_penetration_wire_radii * dep.r_wire, wall_activation=False,
                           solver_options=dep._solver_options(beam), predictor=predictor)
-    rows, cuts, pen = [], 0, 0.0
+    rows, cuts, pen, stuck = [], 0, 0.0, None
     tic = time.perf_counter()
 
     def on_step(r):
@@ -127,8 +130,8 @@ def release(dep: Deployment, crimped: Path, meta: dict, name: str, *, budget_s: 
         stop = "budget"
     except ConvergenceError as exc:
         stop = f"diverged: {exc}"
+        stuck = _largest_residuals(system, float(exc.diagnostics.get("dt", 1e-8)))
     wall = time.perf_counter() - tic
-    stuck = _largest_residuals(system) if stop.startswith("diverged") else None
     travel = rows[-1]["tip_travel_mm"] if rows else 0.0
     its = system.newton_iterations
     out = {

@@ -124,7 +124,8 @@ class Deployment:
         self.sink = sink
         self.log = get_logger("deploy")
         self.braid_params = BraidParameters(wires_per_layer=params.wires_per_layer,
-                                            max_element_length_mm=params.max_element_length_mm)
+                                            max_element_length_mm=params.max_element_length_mm,
+                                            proximal_zone_half_angle_deg=params.proximal_zone_half_angle_deg)
         self.r_wire = 0.5 * self.braid_params.wire_diameter_mm
         self.case = friction_case(params.friction)
         self.records: list[StageRecord] = []

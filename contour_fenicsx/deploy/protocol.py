@@ -29,6 +29,15 @@ class DeploymentParameters:
         preset: Name of the preset these values came from (for the record).
         wires_per_layer: Wires in each of the two layers (paper: 72).
         max_element_length_mm: Longest braid element (resolution).
+        proximal_zone_half_angle_deg: Proximal pole zone of the deployed braid
+            (``BraidParameters.proximal_zone_half_angle_deg``, default 15 there):
+            inside it the wires converge on the hub and wire-wire contact is
+            off. 25 degrees here: with 15 the crimped wires of the 2 x 4 braid
+            pile up on the axis just outside the zone, 1.2-1.6 mm from the
+            hub, and the release stalls there with the residual alternating
+            between two values at the first 0.01 mm of tip travel; with 25 the
+            same run moves on (benchmarks/bench_release.py, docs/deploy.md).
+            The cone is about 1.5 mm of wire, the length of the marker band.
         catheter_radius_mm: Inner radius of the microcatheter lumen.
         catheter_wall_mm: Catheter wall thickness (rounded tip of half of it).
         release_height_mm: Catheter tip height above the neck plane, along
@@ -84,6 +93,7 @@ class DeploymentParameters:
     preset: str = "quick"
     wires_per_layer: int = 12
     max_element_length_mm: float = 0.4
+    proximal_zone_half_angle_deg: float = 25.0
     catheter_radius_mm: float = CATHETER_0021_RADIUS_MM
     catheter_wall_mm: float = 0.1
     release_height_mm: float = 1.0
@@ -118,7 +128,8 @@ class DeploymentParameters:
             raise InputError(f"wires_per_layer must be an integer in [4, 200], got {self.wires_per_layer!r}")
         if self.friction not in FRICTION_CASES:
             raise InputError(f"friction must be one of {', '.join(FRICTION_CASES)}, got {self.friction!r}")
-        positive = ("max_element_length_mm", "catheter_radius_mm", "catheter_wall_mm", "rayleigh_alpha_per_s",
+        positive = ("max_element_length_mm", "proximal_zone_half_angle_deg", "catheter_radius_mm", "catheter_wall_mm",
+                    "rayleigh_alpha_per_s",
                     "d1_damping_factor", "wire_wire_penalty_scale", "catheter_penalty_scale", "wall_penalty_scale",
                     "max_penetration_wire_radii", "axial_step_mm", "crimp_time_s", "crimp_settle_time_s",
                     "settle_time_s", "approach_time_s", "blooming_time_s", "release_time_s", "max_release_time_s",
