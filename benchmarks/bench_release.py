@@ -39,6 +39,7 @@ from contour_fenicsx.deploy.protocol import preset
 from contour_fenicsx.deploy.state import load_beam_state
 from contour_fenicsx.deploy.system import DeviceSystem
 from contour_fenicsx.errors import ConvergenceError
+from contour_fenicsx.log import configure
 from contour_fenicsx.meshes.braid import build_braid_mesh
 from contour_fenicsx.solvers import AdaptiveStepper, StepperOptions
 
@@ -152,19 +153,21 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--wires-per-layer", type=int, default=4)
     ap.add_argument("--budget-s", type=float, default=120.0, help="wall-clock budget per configuration")
+    ap.add_argument("--proximal-zone-deg", type=float, default=None,
+                    help="proximal pole zone of the braid (default: the deployment's, 25 degrees)")
     ap.add_argument("--configs", nargs="*", default=list(CONFIGS), choices=list(CONFIGS))
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "release.json")
     args = ap.parse_args()
     comm = MPI.COMM_WORLD
-    params = preset("quick", wires_per_layer=args.wires_per_layer)
-    dep = Deployment(params, None, comm=comm)
+    configure(rank=comm.rank)  # progress of the stages on stderr
+    params = preset("quick", wires_per_layer=args.wires_per_layer, proximal_zone_half_angle_deg=args.proximal_zone_deg)
+    dep = Deployment(params, comm=comm)
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(comm.bcast(tmp if comm.rank == 0 else None, root=0))
         tic = time.perf_counter()
-        crimped = dep.crimp(folder / "crimped_state.npz")
+        crimped = folder / "crimped_state.npz"
+        meta = dep.crimp(crimped)
         crimp_s = time.perf_counter() - tic
-        meta = json.loads(bytes(np.load(crimped)["meta"]).decode()) if comm.rank == 0 else None
-        meta = comm.bcast(meta, root=0)
         results = {}
         for name in args.configs:
             results[name] = release(dep, crimped, meta, name, budget_s=args.budget_s, comm=comm)
@@ -175,7 +178,7 @@ def main() -> None:
     rec = meta["records"][0]
     doc = {
         "benchmark": "bench_release", "commit": git_commit(), "ranks": comm.size, "machine": platform.processor(),
-        "wires_per_layer": args.wires_per_layer, "n_wires": 2 * args.wires_per_layer,
+        "wires_per_layer": args.wires_per_layer, "proximal_zone_half_angle_deg": params.proximal_zone_half_angle_deg, "n_wires": 2 * args.wires_per_layer,
         "catheter_radius_mm": params.catheter_radius_mm, "tip_speed_mm_per_s": TIP_SPEED_MM_PER_S,
         "budget_s": args.budget_s,
         "crimp": {"wall_time_s": crimp_s, "steps": rec["steps"], "cuts": rec["cuts"],

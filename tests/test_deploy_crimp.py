@@ -23,9 +23,10 @@ PARAMS = preset("quick", wires_per_layer=4, crimp_settle_time_s=5e-4)
 def crimped(tmp_path_factory):
     comm = MPI.COMM_WORLD
     folder = comm.bcast(str(tmp_path_factory.mktemp("crimp")) if comm.rank == 0 else None, root=0)
-    dep = Deployment(PARAMS, None, comm=comm)
-    path = dep.crimp(Path(folder) / "crimped_state.npz")
-    return dep, path
+    dep = Deployment(PARAMS, comm=comm)
+    path = Path(folder) / "crimped_state.npz"
+    meta = dep.crimp(path)
+    return dep, path, meta
 
 
 def _radii(beam, hub, d):
@@ -35,12 +36,13 @@ def _radii(beam, hub, d):
 
 @pytest.mark.mpi
 def test_crimp_puts_every_wire_inside_the_catheter_with_the_hub_held(crimped):
-    dep, path = crimped
+    dep, path, returned = crimped
     comm = dep.comm
     assert path.is_file()
     bm = build_braid_mesh(dep.braid_params, comm=comm, merge_hub=True, with_diagnostics=False)
     beam = dep._beam(bm)
     meta = load_beam_state(path, beam)
+    assert meta["crimp_length_mm"] == returned["crimp_length_mm"] and meta["hub"] == returned["hub"]
     hub, d = np.asarray(meta["hub"]), np.asarray(meta["axis"])
     rho, z = _radii(beam, hub, d)
     r_w = dep.r_wire
@@ -74,3 +76,17 @@ def test_crimp_target_refuses_a_braid_that_does_not_fit():
                           merge_hub=True, with_diagnostics=False)
     with pytest.raises(InputError, match="does not fit"):
         CrimpTarget.from_braid(bm, lumen_radius_mm=0.2667)
+
+
+def test_the_drive_onto_the_shape_needs_stiffness_proportional_damping():
+    from contour_fenicsx.beam.model import RayleighDamping
+    from contour_fenicsx.deploy.crimp import drive_onto_crimped_shape
+    from contour_fenicsx.errors import InputError
+
+    dep = Deployment(PARAMS, comm=MPI.COMM_WORLD)
+    bm = build_braid_mesh(dep.braid_params, comm=MPI.COMM_WORLD, merge_hub=True, with_diagnostics=False)
+    beam = dep._beam(bm)
+    beam.set_damping(RayleighDamping(alpha_per_s=PARAMS.rayleigh_alpha_per_s))
+    target = CrimpTarget.from_braid(bm, lumen_radius_mm=PARAMS.catheter_radius_mm)
+    with pytest.raises(InputError, match="stiffness-proportional damping"):
+        drive_onto_crimped_shape(beam, target, t0=0.0, duration=1.0)

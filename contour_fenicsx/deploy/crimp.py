@@ -12,9 +12,9 @@ every centreline point prescribed, the twist of the wires is the only
 freedom, and half-way (``s = 0.39`` for the 2 x 12 braid) all wires of the
 outer layer snap-twist by 1.4 rad at ``f = 0.05`` in one step of ``1e-5``
 (measured, static and mass-damped dynamic steps alike): the twist branch ends.
-A small ``beta`` (default 0.01 s, :class:`~contour_fenicsx.beam.RayleighDamping`)
-makes the snap a viscous motion the steps can follow; it is switched off
-again when the path ends.
+A small stiffness-proportional damping ``beta`` (the deployment's
+``rayleigh_beta_s``, 0.01 s, :class:`~contour_fenicsx.beam.model.RayleighDamping`)
+makes the snap a viscous motion the steps can follow.
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from contour_fenicsx.beam.model import RayleighDamping
 from contour_fenicsx.errors import InputError
 from contour_fenicsx.meshes.braid import smoothstep
 from contour_fenicsx.meshes.braid_crimp import crimp_path, crimped_shape
@@ -106,17 +105,19 @@ class CrimpTarget:
         return f
 
 
-def drive_onto_crimped_shape(beam, target: CrimpTarget, *, t0: float, duration: float, twist_damping_s: float,
-                             steps: int = 40, on_step=None) -> list:
+def drive_onto_crimped_shape(beam, target: CrimpTarget, *, t0: float, duration: float, steps: int = 40,
+                             on_step=None) -> list:
     """Move ``beam`` (dynamic, merged-hub braid) along the crimp path; returns the step records.
 
-    The beam's conditions are cleared at the end (the hub is held again by
-    the coupled system) and its damping is restored.
+    The beam needs stiffness-proportional damping (see the module
+    docstring). Its conditions are cleared at the end (the hub is held
+    again by the coupled system).
     """
-    if not (duration > 0 and twist_damping_s >= 0 and steps >= 1):
-        raise InputError("drive_onto_crimped_shape: need duration > 0, twist_damping_s >= 0, steps >= 1")
-    damping = beam.damping
-    beam.set_damping(RayleighDamping(alpha_per_s=damping.alpha_per_s, beta_s=twist_damping_s))
+    if not (duration > 0 and steps >= 1):
+        raise InputError("drive_onto_crimped_shape: need duration > 0 and steps >= 1")
+    if beam.dynamics is None or beam.damping.beta_s <= 0:
+        raise InputError("drive_onto_crimped_shape needs a dynamic beam with stiffness-proportional damping "
+                         "(RayleighDamping(beta_s > 0)): the twist of the wires snaps half-way otherwise")
     everything = np.arange(beam.n_vertices, dtype=np.int32)
     beam.clear_conditions()
     beam.prescribe(everything, displacement=target.displacement(t0=t0, duration=duration), rotation=np.zeros(3),
@@ -128,5 +129,4 @@ def drive_onto_crimped_shape(beam, target: CrimpTarget, *, t0: float, duration: 
                                   label="crimp path", on_step=on_step)
     finally:
         beam.clear_conditions()
-        beam.set_damping(damping)
     return records

@@ -1,26 +1,25 @@
-"""The staged release: crimp, settle, approach, constrained blooming, pole release.
+"""Running the stages of the release; in this version stage 0, the crimp.
 
-:class:`Deployment` builds the device, the catheter and the wall, runs the
-five stages with adaptive steps (:class:`~contour_fenicsx.solvers.AdaptiveStepper`
+:class:`Deployment` builds the device (beams on the merged-hub braid), the
+catheter and the contact laws from :class:`~contour_fenicsx.deploy.protocol.DeploymentParameters`,
+runs a stage with adaptive steps (:class:`~contour_fenicsx.solvers.AdaptiveStepper`
 over a :class:`~contour_fenicsx.deploy.system.DeviceSystem`), records the
-history of every accepted step, writes a checkpoint after each stage and
-resumes from the last one. Output files are written by a sink object (see
-:mod:`contour_fenicsx.io.deploy_output`); this module does no file I/O
-except the checkpoints.
+history row of every accepted step and the figures of the stage
+(:class:`StageRecord`), and passes both to an optional output sink.
 
-Geometry: stage 0 runs in the braid's own frame (axis +y, hub at the
-proximal pole); the crimped state is then placed rigidly so that the device
-axis is the neck normal and the catheter tip lies ``approach`` mm proximal of
-its release position; the state is rotated with the braid
-(:func:`~contour_fenicsx.deploy.state.load_beam_state`).
+Stage 0 (:meth:`Deployment.crimp`) runs in the braid's own frame (axis
+``+y``, hub at the proximal pole) and writes the crimped-state file, which
+loads onto the braid after any rigid placement
+(:func:`~contour_fenicsx.deploy.state.load_beam_state`). The stages after it
+(settle, approach, blooming, pole release) are not here yet: the implicit
+release after the crimp is measured in docs/deploy.md.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -30,20 +29,15 @@ from mpi4py import MPI
 from contour_fenicsx.beam.model import BeamModel, NewmarkParameters, RayleighDamping
 from contour_fenicsx.beam.sections import BeamSection
 from contour_fenicsx.contact import WIRE_CATHETER, WIRE_WALL, WIRE_WIRE, CatheterLumen, default_laws
-from contour_fenicsx.contact.laws import friction_case
 from contour_fenicsx.deploy.crimp import CrimpTarget, drive_onto_crimped_shape
 from contour_fenicsx.deploy.protocol import DeploymentParameters
-from contour_fenicsx.deploy.state import (load_beam_state, load_stage_checkpoint, read_stage_meta, save_beam_state,
-                                          save_stage_checkpoint)
+from contour_fenicsx.deploy.state import save_beam_state
 from contour_fenicsx.deploy.system import DeviceSystem
-from contour_fenicsx.errors import ConvergenceError, InputError
+from contour_fenicsx.errors import ConvergenceError
 from contour_fenicsx.log import get_logger
-from contour_fenicsx.meshes.braid import BraidParameters, RigidTransform, build_braid_mesh
+from contour_fenicsx.meshes.braid import BraidParameters, build_braid_mesh
 from contour_fenicsx.solvers import AdaptiveStepper, StepperOptions
 
-STAGES = ("crimp", "settle", "approach", "blooming", "release")
-#: Distance (mm) the crimped device travels in the approach stage.
-APPROACH_MM = 1.0
 #: Clearance (mm) of the catheter tip in front of the crimped device's distal fold.
 TIP_CLEARANCE_MM = 0.15
 
@@ -64,101 +58,29 @@ class StageRecord:
         return dataclasses.asdict(self)
 
 
-@dataclass
-class Schedule:
-    """Prescribed motions of the release in the anatomy frame (set once the crimp is placed)."""
-
-    hub_start: np.ndarray
-    axis: np.ndarray
-    tip_start_mm: float  # catheter tip, axial coordinate from the catheter's axis point
-    approach_mm: float
-    blooming_hub_mm: float  # hub travel along the axis during blooming
-    blooming_tip_mm: float  # tip travel (negative: retraction)
-    t: dict = field(default_factory=dict)  # stage -> (t0, t1)
-
-    def _s(self, stage: str, t: float) -> float:
-        t0, t1 = self.t[stage]
-        return min(max((t - t0) / (t1 - t0), 0.0), 1.0)
-
-    def hub_displacement(self, t: float) -> np.ndarray:
-        d = 0.0
-        if "approach" in self.t:
-            d += self.approach_mm * self._s("approach", t)
-        if "blooming" in self.t:
-            d += self.blooming_hub_mm * self._s("blooming", t)
-        return d * self.axis
-
-    def tip(self, t: float) -> float:
-        z = self.tip_start_mm
-        if "approach" in self.t:
-            z += self.approach_mm * self._s("approach", t)
-        if "blooming" in self.t:
-            z += self.blooming_tip_mm * self._s("blooming", t)
-        return z
-
-
 class Deployment:
-    """One deployment of the braid into an anatomy.
+    """The stages of one deployment of the braid (this version: stage 0, :meth:`crimp`).
 
     Args:
         params: Deployment parameters (a preset, possibly changed).
-        anatomy: The anatomy (:class:`~contour_fenicsx.anatomy.Anatomy`, with a neck); ``None`` for a
-            deployment object that only crimps (:meth:`crimp`).
         comm: Communicator.
-        checkpoint_dir: Folder of the stage checkpoints (``None``: none written).
-        crimped_state: A crimped-state file to import instead of running stage 0.
-        sink: Receives ``step(stage, info_dict)``, ``snapshot(stage, t, system)``
-            and ``stage_done(record)`` (output writers); optional.
+        sink: Receives ``step(stage, row)`` after every accepted step and
+            ``stage_done(record)`` at the end of a stage (output writers); optional.
     """
 
-    def __init__(self, params: DeploymentParameters, anatomy, *, comm, checkpoint_dir: Path | None = None,
-                 crimped_state: Path | None = None, sink=None) -> None:
-        if anatomy is not None and anatomy.neck is None:
-            raise InputError("the deployment needs an anatomy with a neck (neck plane and rim); "
-                             "import the surface with --neck-point/--neck-normal")
+    def __init__(self, params: DeploymentParameters, *, comm, sink=None) -> None:
         self.p = params
-        self.anatomy = anatomy
         self.comm = comm
-        self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
-        self.crimped_state = None if crimped_state is None else Path(crimped_state)
         self.sink = sink
         self.log = get_logger("deploy")
         self.braid_params = BraidParameters(wires_per_layer=params.wires_per_layer,
                                             max_element_length_mm=params.max_element_length_mm,
                                             proximal_zone_half_angle_deg=params.proximal_zone_half_angle_deg)
         self.r_wire = 0.5 * self.braid_params.wire_diameter_mm
-        self.case = friction_case(params.friction)
         self.records: list[StageRecord] = []
         self.history: list[dict] = []
         self.t = 0.0
         self.system: DeviceSystem | None = None
-        self.wall = None
-        self.tic = time.perf_counter()
-        self.size_warning = None
-        if anatomy is not None:
-            self.check_sizes()
-
-    # ------------------------------------------------------------------ checks
-    def check_sizes(self) -> None:
-        """Refuse a release height outside the sac; warn when the device does not fit the sac."""
-        neck = self.anatomy.neck
-        n = np.asarray(neck.normal, float)
-        depth = float((np.asarray(neck.dome_point, float) - np.asarray(neck.center, float)) @ n)
-        h = self.p.release_height_mm
-        if not (0.0 <= h < depth - 0.5):
-            raise InputError(f"release height {h:g} mm is outside the sac: it must lie between the neck plane (0) and "
-                             f"0.5 mm below the dome ({depth - 0.5:.2f} mm along the neck normal); change "
-                             f"--release-height")
-        summary = self.anatomy.summary()
-        vol = summary.get("sac_volume_mm3") or 0.0
-        d_eq = (6.0 * vol / math.pi) ** (1.0 / 3.0) if vol > 0 else float("nan")
-        D = self.braid_params.device_diameter_mm
-        self.size_warning = None
-        if math.isfinite(d_eq) and not (0.6 * d_eq <= D <= 1.6 * d_eq):
-            self.size_warning = (f"device diameter {D:g} mm vs sac equivalent diameter {d_eq:.2f} mm "
-                                 f"(volume {vol:.1f} mm^3): the device is far too "
-                                 f"{'large' if D > d_eq else 'small'} for this sac")
-            self.log.warning("deploy: %s", self.size_warning)
 
     # ------------------------------------------------------------------ building
     def _beam(self, bm) -> BeamModel:
@@ -166,7 +88,8 @@ class Deployment:
         beam = BeamModel(bm.mesh, BeamSection.circular(self.braid_params.wire_diameter_mm),
                          vertex_tags=bm.vertex_tags, cell_tags=bm.wire_tags, reference_normal=bm.normals,
                          dynamics=NewmarkParameters.from_spectral_radius(0.9),
-                         damping=RayleighDamping(alpha_per_s=p.rayleigh_alpha_per_s), max_rotation_increment=0.5,
+                         damping=RayleighDamping(alpha_per_s=p.rayleigh_alpha_per_s, beta_s=p.rayleigh_beta_s),
+                         max_rotation_increment=0.5,
                          prefix="deploy_beam_")
         beam.set_mode("dynamic")
         return beam
@@ -206,8 +129,6 @@ class Deployment:
             rec.cuts += r.cuts
             if self.sink is not None:
                 self.sink.step(name, row)
-                if rec.steps % self.p.output_every == 0:
-                    self.sink.snapshot(name, r.t, self)
             now = time.perf_counter()
             if now - last_log[0] > 10.0:
                 last_log[0] = now
@@ -220,9 +141,9 @@ class Deployment:
             stepper.run(self.t, t1)
         except ConvergenceError as exc:
             raise ConvergenceError(
-                f"deployment stage {name!r} diverged at t={system.beam.t:.6g} s: {exc}. The last good state is "
-                f"the checkpoint of the previous stage; try smaller steps (axial_step_mm), "
-                f"more device damping or a larger contact smoothing", diagnostics=exc.diagnostics) from exc
+                f"deployment stage {name!r} diverged at t={system.beam.t:.6g} s: {exc}. Try more device damping "
+                f"(rayleigh_alpha_per_s), a larger contact smoothing (contact_smoothing_wire_radii) or a smaller "
+                f"dt_min_s", diagnostics=exc.diagnostics) from exc
         self.t = t1
         rec.t_end = t1
         rec.newton_iterations = system.newton_iterations - n0
@@ -231,15 +152,12 @@ class Deployment:
         self.log.info("deploy %s done: %d steps (%d cuts), %d Newton its, %.1f s", name, rec.steps, rec.cuts,
                       rec.newton_iterations, rec.wall_time_s)
         if self.sink is not None:
-            self.sink.snapshot(name, t1, self)
             self.sink.stage_done(rec)
         return rec
 
     def _history_row(self, stage: str, info, rec) -> dict:
-        hub = info.hub_position
-        ref = getattr(self, "hub_at_blooming", None)
-        u_tip = float(np.linalg.norm(hub - ref)) if ref is not None else 0.0
-        return {"time_s": info.t, "stage": stage, "A_contact_mm2": info.contact_area_mm2, "u_tip_mm": u_tip,
+        return {"time_s": info.t, "stage": stage, "A_contact_mm2": info.contact_area_mm2,
+                "hub_position_mm": [float(v) for v in info.hub_position],
                 "active_pairs": info.active_pairs, "kinetic_energy_mJ": info.kinetic_energy_mJ,
                 "max_penetration_mm": info.max_penetration_mm, "newton_iterations": info.iterations,
                 "dt_s": info.dt, "residual_N": info.residual_N, "wall_contact_force_N": info.wall_contact_force_N,
@@ -248,7 +166,7 @@ class Deployment:
                 "active_wire_catheter": info.active_by_type.get(WIRE_CATHETER, 0)}
 
     # ------------------------------------------------------------------ stages
-    def crimp(self, path: Path | None) -> Path | None:
+    def crimp(self, path: Path | None) -> dict:
         """Stage 0 in the braid frame: onto the crimped shape, then settling against the catheter, hub held.
 
         Part one drives every wire along the crimp path onto the crimped
@@ -256,6 +174,8 @@ class Deployment:
         solved rotations); part two removes those conditions inside the rigid
         catheter of the preset's radius and lets the wires settle against it
         and against each other with contact (``crimp_settle_time_s``).
+        Writes the crimped-state file to ``path`` (``None``: none) and returns
+        its metadata (crimp length, hub, axis, crimped shape, stage record).
         """
         p = self.p
         bm = build_braid_mesh(self.braid_params, comm=self.comm, merge_hub=True, with_diagnostics=False)
@@ -264,8 +184,7 @@ class Deployment:
         rec = StageRecord(name="crimp", t_start=0.0)
         tic = time.perf_counter()
         T = p.crimp_time_s
-        path_records = drive_onto_crimped_shape(beam, target, t0=0.0, duration=T,
-                                                twist_damping_s=p.crimp_twist_damping_s)
+        path_records = drive_onto_crimped_shape(beam, target, t0=0.0, duration=T)
         rec.steps += len(path_records)
         rec.cuts += sum(r.cuts for r in path_records)
         path_its = sum(r.iterations for r in path_records)
@@ -300,184 +219,4 @@ class Deployment:
             save_beam_state(path, beam, meta=meta)
         system.destroy()
         self.system = None
-        return path
-
-    def place(self, crimped: Path) -> None:
-        """Build the placed device, the wall and the coupled system from a crimped-state file."""
-        from contour_fenicsx.io.checkpoint import load_checkpoint  # noqa: F401  (format documented there)
-        from contour_fenicsx.anatomy import wall_mesh
-        from contour_fenicsx.wall.model import WallModel
-
-        p = self.p
-        bm = build_braid_mesh(self.braid_params, comm=self.comm, merge_hub=True, with_diagnostics=False)
-        hub_b = bm.proximal_pole.mean(axis=0)
-        d_b = bm.distal_pole.mean(axis=0) - hub_b
-        d_b /= np.linalg.norm(d_b)
-        neck = self.anatomy.neck
-        n = np.asarray(neck.normal, float)
-        n /= np.linalg.norm(n)
-        c = np.asarray(neck.center, float)
-        # read the crimp metadata first (collective load below checks the mesh)
-        beam_probe = None  # noqa: F841
-        rot = RigidTransform.aligning(d_b, n).rotation
-        meta = self._peek_meta(crimped)
-        L = float(meta["crimp_length_mm"])
-        if abs(float(meta.get("catheter_radius_mm", p.catheter_radius_mm)) - p.catheter_radius_mm) > 1e-9:
-            raise InputError(f"crimped state {crimped} was crimped into a {meta['catheter_radius_mm']} mm lumen, this "
-                             f"run uses {p.catheter_radius_mm} mm; crimp again or use the matching preset")
-        tip_release = c + p.release_height_mm * n
-        tip_start = tip_release - APPROACH_MM * n
-        hub_start = tip_start - (L + TIP_CLEARANCE_MM) * n
-        T = RigidTransform(rot, hub_start - rot @ hub_b)
-        bm.transform(T)
-        beam = self._beam(bm)
-        load_beam_state(crimped, beam, rotation=rot)
-        self.crimp_length_mm = L
-        wm = wall_mesh(self.anatomy, self.comm)
-        wall = WallModel(wm.mesh, wm.cell_tags, wm.facet_tags)
-        wall.start_dynamics()
-        self.wall = wall
-        axis_point = hub_start - 1.0 * n
-        tip0 = float((tip_start - axis_point) @ n)
-        cath = CatheterLumen(axis_point, n, p.catheter_radius_mm, tip0, wall_thickness_mm=p.catheter_wall_mm)
-        hub_final = c + p.hub_final_offset_mm * n
-        hub_after_approach = hub_start + APPROACH_MM * n
-        tip_final = float((hub_final - axis_point) @ n) - 1.0
-        self.schedule = Schedule(hub_start=hub_start, axis=n, tip_start_mm=tip0, approach_mm=APPROACH_MM,
-                                 blooming_hub_mm=float((hub_final - hub_after_approach) @ n),
-                                 blooming_tip_mm=tip_final - (tip0 + APPROACH_MM))
-        laws = self._laws()
-        sched = self.schedule
-        system = DeviceSystem(beam, wire_tags=bm.wire_tags, vertex_tags=bm.vertex_tags, wire_radius_mm=self.r_wire,
-                              catheter=cath, laws=laws, wall=wall, hub_path=sched.hub_displacement,
-                              catheter_path=lambda t: (p.catheter_radius_mm, sched.tip(t)),
-                              max_penetration_mm=p.max_penetration_wire_radii * self.r_wire,
-                              solver_options=self._solver_options(beam))
-        if self.case.added_damping:
-            beam.set_damping(RayleighDamping(alpha_per_s=p.rayleigh_alpha_per_s * p.d1_damping_factor))
-        self.system = system
-        self.braid = bm
-        self.t = float(meta.get("t", p.crimp_time_s))
-        beam.t = self.t
-        wall.time = self.t
-        for r in meta.get("records", []):
-            if not any(x.name == r["name"] for x in self.records):
-                self.records.append(StageRecord(**r))
-
-    def _peek_meta(self, path: Path) -> dict:
-        import json
-
-        if self.comm.rank == 0:
-            try:
-                data = np.load(path, allow_pickle=False)
-                meta = json.loads(bytes(data["meta"]).decode())
-            except Exception as exc:  # noqa: BLE001
-                meta = {"error": f"crimped state {path} cannot be read ({exc})"}
-        else:
-            meta = None
-        meta = self.comm.bcast(meta, root=0)
-        if "error" in meta:
-            raise InputError(meta["error"])
-        if meta.get("braid") != self.braid_params.as_dict():
-            raise InputError(f"crimped state {path} belongs to another braid (wires, resolution); crimp again or "
-                             "choose the matching --preset/--wires-per-layer")
         return meta
-
-    def settle(self) -> None:
-        s = self.schedule
-        t1 = self.t + self.p.settle_time_s
-        s.t["settle"] = (self.t, t1)
-        self._run_stage("settle", t1, self.p.settle_time_s / 4)
-
-    def approach(self) -> None:
-        s = self.schedule
-        T = self.p.approach_time_s
-        s.t["approach"] = (self.t, self.t + T)
-        self._run_stage("approach", self.t + T, self.p.axial_step_mm * T / s.approach_mm)
-
-    def blooming(self) -> None:
-        s = self.schedule
-        T = self.p.blooming_time_s
-        s.t["blooming"] = (self.t, self.t + T)
-        self.hub_at_blooming = self.system.hub_position()
-        travel = max(abs(s.blooming_hub_mm), abs(s.blooming_tip_mm))
-        self._run_stage("blooming", self.t + T, self.p.axial_step_mm * T / travel)
-
-    def release(self) -> None:
-        """Pole release: the hub condition is removed; the case's friction; settle to equilibrium."""
-        p = self.p
-        self.system.release_hub()
-        self.system.laws.apply_case(self.case, pair_types=[WIRE_WIRE, WIRE_WALL])
-        t_end = self.t + p.release_time_s
-        dt = p.release_time_s / 20
-        self._run_stage("release", t_end, dt, dt_initial=dt / 10)
-        while self.system.kinetic_energy() > p.kinetic_energy_tol_mJ and self.t < self.records[-1].t_start + \
-                p.max_release_time_s - 1e-12:
-            extra = min(p.release_time_s, self.records[-1].t_start + p.max_release_time_s - self.t)
-            rec = self.records.pop()
-            more = self._run_stage("release", self.t + extra, dt)
-            more.t_start = rec.t_start
-            more.steps += rec.steps
-            more.cuts += rec.cuts
-            more.newton_iterations += rec.newton_iterations
-            more.wall_time_s += rec.wall_time_s
-
-    # ------------------------------------------------------------------ driver
-    def run(self, *, resume: bool = False) -> dict:
-        """Run (or resume) all stages; return the metrics (see :func:`deployment_metrics`)."""
-        if self.anatomy is None:
-            raise InputError("Deployment.run needs an anatomy (only crimp() works without one)")
-        ck = self.checkpoint_dir
-        crimp_file = self.crimped_state
-        done = set()
-        if resume and ck is not None:
-            done = {s for s in STAGES if read_stage_meta(ck, s) is not None}
-        if crimp_file is None:
-            crimp_file = (ck / "crimped_state.npz") if ck is not None else Path("crimped_state.npz")
-            if not ("crimp" in done and crimp_file.is_file()):
-                self.crimp(crimp_file)
-                if ck is not None:
-                    self._write_stage_meta("crimp")
-            done.add("crimp")
-        self.place(crimp_file)
-        last = max((STAGES.index(s) for s in done if s != "crimp"), default=0)
-        if last > 0:
-            name = STAGES[last]
-            if name == "release":
-                self.system.release_hub()
-                self.system.laws.apply_case(self.case, pair_types=[WIRE_WIRE, WIRE_WALL])
-            meta = load_stage_checkpoint(ck, name, self.system, comm=self.comm)
-            self.t = float(meta["t"])
-            self.schedule.t = {k: tuple(v) for k, v in meta["schedule"].items()}
-            self.records = [StageRecord(**r) for r in meta["records"]]
-            self.history = list(meta.get("history", []))
-            if meta.get("hub_at_blooming") is not None:
-                self.hub_at_blooming = np.asarray(meta["hub_at_blooming"])
-            self.system.beam.t = self.t
-            self.system.catheter.set_state(tip_mm=self.schedule.tip(self.t))
-            self.system.catheter.commit()
-            self.log.info("deploy: resumed after stage %s at t=%.4g s", name, self.t)
-        for k, name in enumerate(STAGES[1:], start=1):
-            if k <= last:
-                continue
-            getattr(self, name)()
-            if ck is not None:
-                self._write_stage_meta(name, system=True)
-        from contour_fenicsx.deploy.metrics import deployment_metrics
-
-        return deployment_metrics(self)
-
-    def _write_stage_meta(self, name: str, *, system: bool = False) -> None:
-        meta = {"t": self.t, "records": [r.as_dict() for r in self.records],
-                "schedule": getattr(self, "schedule", None) and {k: list(v) for k, v in self.schedule.t.items()},
-                "history": self.history,
-                "hub_at_blooming": None if getattr(self, "hub_at_blooming", None) is None
-                else np.asarray(self.hub_at_blooming).tolist()}
-        if system:
-            save_stage_checkpoint(self.checkpoint_dir, name, self.system, comm=self.comm, meta=meta)
-        else:
-            from contour_fenicsx.io.results import atomic_write_json
-
-            if self.comm.rank == 0:
-                atomic_write_json(self.checkpoint_dir / f"{name}.json", dict(meta, stage=name, ranks=self.comm.size))
-            self.comm.barrier()

@@ -54,6 +54,13 @@ class DeploymentParameters:
         rayleigh_alpha_per_s: Device mass-proportional damping (a viscous
             drag ``alpha rho A`` per unit wire length): the regularization of
             the quasi-static release.
+        rayleigh_beta_s: Device stiffness-proportional damping ``beta`` (a
+            viscous stress ``beta C`` on the strain rates). 0.01 s: on the way
+            onto the crimped shape the twist of the wires snaps half-way
+            without it (see :mod:`contour_fenicsx.deploy.crimp`), and the
+            2 x 12 braid released in the catheter diverges at the first step
+            even at 1e-6 s without it, where with it steps of 1e-4 s converge
+            in 3-4 iterations (measured).
         d1_damping_factor: Multiplies ``rayleigh_alpha_per_s`` for the
             ``d1`` friction cases (the paper's "added damping").
         contact_smoothing_wire_radii: Width of the C1 penalty onset
@@ -66,9 +73,6 @@ class DeploymentParameters:
             approach and blooming.
         crimp_time_s: Duration of the drive onto the crimped shape (stage 0,
             part one; 40 steps).
-        crimp_twist_damping_s: Stiffness-proportional damping ``beta`` of the
-            wires on the way onto the crimped shape (see
-            :mod:`contour_fenicsx.deploy.crimp`).
         crimp_settle_time_s: Settling against the catheter after the crimp
             (stage 0, part two).
         settle_time_s, approach_time_s, blooming_time_s,
@@ -102,6 +106,7 @@ class DeploymentParameters:
     early_mu: float = 0.05
     wall_edge_length_mm: float | None = None
     rayleigh_alpha_per_s: float = 2.0e6
+    rayleigh_beta_s: float = 0.01
     d1_damping_factor: float = 3.0
     contact_smoothing_wire_radii: float = 0.2
     wire_wire_penalty_scale: float = 0.1
@@ -110,7 +115,6 @@ class DeploymentParameters:
     max_penetration_wire_radii: float = 0.5
     axial_step_mm: float = 0.02
     crimp_time_s: float = 1.0
-    crimp_twist_damping_s: float = 0.01
     crimp_settle_time_s: float = 0.002
     settle_time_s: float = 0.02
     approach_time_s: float = 0.1
@@ -138,9 +142,9 @@ class DeploymentParameters:
             v = getattr(self, n)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(f"DeploymentParameters.{n} must be a positive number, got {v!r}")
-        if not (isinstance(self.crimp_twist_damping_s, (int, float)) and math.isfinite(self.crimp_twist_damping_s)
-                and self.crimp_twist_damping_s >= 0):
-            raise InputError(f"crimp_twist_damping_s must be a number >= 0, got {self.crimp_twist_damping_s!r}")
+        if not (isinstance(self.rayleigh_beta_s, (int, float)) and math.isfinite(self.rayleigh_beta_s)
+                and self.rayleigh_beta_s >= 0):
+            raise InputError(f"rayleigh_beta_s must be a number >= 0 (s), got {self.rayleigh_beta_s!r}")
         for n in ("release_height_mm", "hub_final_offset_mm", "early_mu", "contact_smoothing_wire_radii"):
             v = getattr(self, n)
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
