@@ -33,6 +33,7 @@ import numpy as np
 import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
 from mpi4py import MPI
 
+from contour_fenicsx.beam.model import RayleighDamping
 from contour_fenicsx.contact import CatheterLumen
 from contour_fenicsx.deploy.driver import Deployment
 from contour_fenicsx.deploy.protocol import preset
@@ -85,11 +86,14 @@ def _largest_residuals(system, dt: float, n: int = 6) -> dict:
     return out
 
 
-def release(dep: Deployment, crimped: Path, meta: dict, name: str, *, budget_s: float, comm) -> dict:
+def release(dep: Deployment, crimped: Path, meta: dict, name: str, *, budget_s: float, comm,
+            beta_s: float | None = None) -> dict:
     predictor, mu = CONFIGS[name]
     p = dep.p
     bm = build_braid_mesh(dep.braid_params, comm=comm, merge_hub=True, with_diagnostics=False)
     beam = dep._beam(bm)
+    if beta_s is not None:
+        beam.set_damping(RayleighDamping(alpha_per_s=p.rayleigh_alpha_per_s, beta_s=beta_s))
     load_beam_state(crimped, beam)
     t0 = float(meta["t"])
     beam.t = t0
@@ -155,6 +159,8 @@ def main() -> None:
     ap.add_argument("--budget-s", type=float, default=120.0, help="wall-clock budget per configuration")
     ap.add_argument("--proximal-zone-deg", type=float, default=None,
                     help="proximal pole zone of the braid (default: the deployment's, 25 degrees)")
+    ap.add_argument("--beta-s", type=float, default=None,
+                    help="stiffness-proportional damping of the release (default: the deployment's rayleigh_beta_s)")
     ap.add_argument("--configs", nargs="*", default=list(CONFIGS), choices=list(CONFIGS))
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "release.json")
     args = ap.parse_args()
@@ -170,7 +176,7 @@ def main() -> None:
         crimp_s = time.perf_counter() - tic
         results = {}
         for name in args.configs:
-            results[name] = release(dep, crimped, meta, name, budget_s=args.budget_s, comm=comm)
+            results[name] = release(dep, crimped, meta, name, budget_s=args.budget_s, comm=comm, beta_s=args.beta_s)
             if comm.rank == 0:
                 r = results[name]
                 print(f"{name}: tip {r['tip_travel_mm']:.3f} of {r['retraction_mm']:.2f} mm in {r['wall_time_s']:.0f} s, "
@@ -181,6 +187,7 @@ def main() -> None:
         "wires_per_layer": args.wires_per_layer, "proximal_zone_half_angle_deg": params.proximal_zone_half_angle_deg, "n_wires": 2 * args.wires_per_layer,
         "catheter_radius_mm": params.catheter_radius_mm, "tip_speed_mm_per_s": TIP_SPEED_MM_PER_S,
         "budget_s": args.budget_s,
+        "release_beta_s": params.rayleigh_beta_s if args.beta_s is None else args.beta_s,
         "crimp": {"wall_time_s": crimp_s, "steps": rec["steps"], "cuts": rec["cuts"],
                   "newton_iterations": rec["newton_iterations"], "length_mm": meta["crimp_length_mm"],
                   "shape": meta["crimped_shape"], "settle_time_s": params.crimp_settle_time_s},
