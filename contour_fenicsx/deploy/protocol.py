@@ -32,12 +32,11 @@ class DeploymentParameters:
         proximal_zone_half_angle_deg: Proximal pole zone of the deployed braid
             (``BraidParameters.proximal_zone_half_angle_deg``, default 15 there):
             inside it the wires converge on the hub and wire-wire contact is
-            off. 25 degrees here: with 15 the crimped wires of the 2 x 4 braid
-            pile up on the axis just outside the zone, 1.2-1.6 mm from the
-            hub, and the release stalls there with the residual alternating
-            between two values at the first 0.01 mm of tip travel; with 25 the
-            same run moves on (benchmarks/bench_release.py, docs/deploy.md).
-            The cone is about 1.5 mm of wire, the length of the marker band.
+            off. 25 degrees here (about 1.5 mm of wire, the length of a marker
+            band): with 15 and no stiffness-proportional damping the crimped
+            wires of the 2 x 4 braid pile up on the axis just outside the zone
+            and the release stalls; with ``rayleigh_beta_s`` both run, 25
+            about 1.5 times faster (docs/deploy.md).
         catheter_radius_mm: Inner radius of the microcatheter lumen.
         catheter_wall_mm: Catheter wall thickness (rounded tip of half of it).
         release_height_mm: Catheter tip height above the neck plane, along
@@ -58,9 +57,11 @@ class DeploymentParameters:
             viscous stress ``beta C`` on the strain rates). 0.01 s: on the way
             onto the crimped shape the twist of the wires snaps half-way
             without it (see :mod:`contour_fenicsx.deploy.crimp`), and the
-            2 x 12 braid released in the catheter diverges at the first step
-            even at 1e-6 s without it, where with it steps of 1e-4 s converge
-            in 3-4 iterations (measured).
+            settling of the 2 x 12 braid in the catheter failed at its first
+            step down to 3e-7 s without it (``bench_release.py
+            --wires-per-layer 12`` at commit 9b182b6, where only the drive
+            had it); with it the whole crimp takes 126 steps, 64 s
+            (results/release_2x12.json, docs/deploy.md).
         d1_damping_factor: Multiplies ``rayleigh_alpha_per_s`` for the
             ``d1`` friction cases (the paper's "added damping").
         contact_smoothing_wire_radii: Width of the C1 penalty onset
