@@ -28,3 +28,13 @@ def shared_tmp(comm):
     comm.barrier()
     if comm.rank == 0:
         shutil.rmtree(path, ignore_errors=True)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _collect_garbage_after_module():
+    """Free the PETSc and MPI objects a test module leaves in reference cycles (collectively)."""
+    yield
+    import gc
+
+    gc.collect()
+    MPI.COMM_WORLD.barrier()
