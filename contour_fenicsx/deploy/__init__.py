@@ -10,11 +10,15 @@ What exists and is tested:
   on where wires leave the catheter;
 * :mod:`~contour_fenicsx.deploy.state`: the crimped state as a file that
   loads on any number of ranks and onto the rigidly placed braid, and stage
-  checkpoints of the coupled system.
+  checkpoints of the coupled system;
+* stage 0, the crimp: :mod:`~contour_fenicsx.deploy.crimp` (the braid driven
+  onto the crimped shape of ``meshes/braid_crimp.py``) and
+  :meth:`~contour_fenicsx.deploy.driver.Deployment.crimp` (then settled
+  against the catheter; writes the crimped-state file).
 
-The stage driver (``run_from_cli``) is not part of this version: the implicit
-crimp does not yet reach the catheter radius (docs/deploy.md has the
-measurements), so ``contour-fenicsx deploy`` still writes the undeployed
+The stages after the crimp (``run_from_cli``) are not part of this version:
+the implicit release after the crimp is far too slow yet (docs/deploy.md has
+the measurements), so ``contour-fenicsx deploy`` still writes the undeployed
 braid and says so.
 """
 
