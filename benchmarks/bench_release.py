@@ -32,6 +32,7 @@ import numpy as np
 
 import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
 from mpi4py import MPI
+from petsc4py import PETSc
 
 from contour_fenicsx.beam.model import RayleighDamping
 from contour_fenicsx.contact import CatheterLumen
@@ -114,6 +115,7 @@ def release(dep: Deployment, crimped: Path, meta: dict, name: str, *, budget_s: 
                           max_penetration_mm=p.max_penetration_wire_radii * dep.r_wire, wall_activation=False,
                           solver_options=dep._solver_options(beam), predictor=predictor)
     rows, cuts, pen, stuck = [], 0, 0.0, None
+    nnz = []  # Jacobian entries (all ranks) every 10 accepted steps
     tic = time.perf_counter()
 
     def on_step(r):
@@ -121,6 +123,10 @@ def release(dep: Deployment, crimped: Path, meta: dict, name: str, *, budget_s: 
         cuts += r.cuts
         st = system.last_state.summary
         pen = max(pen, float(st["max_penetration_mm"]))
+        if len(rows) % 10 == 0:
+            nnz.append(int(comm.allreduce(system.solver.A.getInfo()["nz_used"] if comm.size == 1 else
+                                          system.solver.A.getInfo(PETSc.Mat.InfoType.LOCAL)["nz_used"],
+                                          op=MPI.SUM)))
         rows.append({"t": r.t, "dt": r.dt, "iterations": r.iterations, "tip_travel_mm": tip0 - tip(r.t),
                      "wall_s": time.perf_counter() - tic})
         if comm.allreduce(time.perf_counter() - tic > budget_s, op=MPI.LOR):
@@ -148,6 +154,9 @@ def release(dep: Deployment, crimped: Path, meta: dict, name: str, *, budget_s: 
         "timers_s": dict(system.timers), "max_penetration_mm": pen,
         "median_dt_s": float(np.median([r["dt"] for r in rows])) if rows else None,
         "residual_at_stop": stuck,
+        "jacobian_nonzeros_every_10_steps": nnz,
+        "contact_pattern_keys_final": int(len(system.contact._pattern_keys)),
+        "contact_candidates_final": int(len(system.contact._candidate_keys)),
     }
     system.destroy()
     return out
