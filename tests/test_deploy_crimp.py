@@ -48,7 +48,7 @@ def test_crimp_puts_every_wire_inside_the_catheter_with_the_hub_held(crimped):
     r_w = dep.r_wire
     rc = PARAMS.catheter_radius_mm
     # the contact points (Gauss points) penetrate at most max_penetration_wire_radii; a vertex between two of them
-    # may stick out further (measured 11.7 um against 5.2 um at the Gauss points), but every centreline stays in
+    # may stick out further, but every centreline stays inside the lumen
     rho_max = comm.allreduce(float(rho.max(initial=0.0)), op=MPI.MAX)
     assert rc - 2 * r_w < rho_max < rc
     assert meta["crimped_shape"]["clearance_mm"] > 0
