@@ -138,9 +138,9 @@ def crimped_shape(geom: BraidGeometry, *, lumen_radius_mm: float, gap_mm: float 
         phase = float(p.wire_phase(w))
         xs = wire_points(fs, params=p, wire=w)
         ds = np.linalg.norm(np.diff(xs, axis=0), axis=1)
-        er = xs / np.linalg.norm(xs, axis=1, keepdims=True)
-        th = np.arccos(np.clip(er @ AXIS, -1.0, 1.0))
-        s = np.sin(0.5 * math.pi * np.minimum(th / a_p, 1.0)) * np.sin(0.5 * math.pi * np.minimum((math.pi - th) / a_d, 1.0))
+        th = geom.polar_angle_of_points(xs)
+        s = (np.sin(0.5 * math.pi * np.minimum(th / a_p, 1.0))
+             * np.sin(0.5 * math.pi * np.minimum((math.pi - th) / a_d, 1.0)))
         c_out = (2 * layer) * m + k % m
         c_ret = (2 * layer + 1) * m + k % m
         rk = np.where(fs <= 0.5, radii[c_out], radii[c_ret])
@@ -159,7 +159,7 @@ def crimped_shape(geom: BraidGeometry, *, lumen_radius_mm: float, gap_mm: float 
         zv = np.interp(fv, fs, zz)
         rv = np.interp(fv, fs, r)
         pv = TWO_PI * fv + phase
-        x[sl] = hub + zv[:, None] * direction + rv[:, None] * (np.cos(pv)[:, None] * _E1 + np.sin(pv)[:, None] * _E2)
+        x[sl] = _from_cylindrical(zv, rv, pv, hub, direction)
         z[sl], rho[sl] = zv, rv
         cyl[sl] = np.where(fv <= 0.5, c_out, c_ret)
     n_per = math.ceil(N / m)
@@ -169,6 +169,11 @@ def crimped_shape(geom: BraidGeometry, *, lumen_radius_mm: float, gap_mm: float 
     return CrimpedShape(x=x, z=z, rho=rho, cylinder=cyl, cylinder_radii_mm=radii, cylinders_per_family=m, hub=hub,
                         direction=direction, length_mm=float(z.max()), lumen_radius_mm=float(lumen_radius_mm),
                         clearance_mm=clearance)
+
+
+def _from_cylindrical(z, rho, psi, hub: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """Points at axial position ``z``, distance ``rho`` from the axis and azimuth ``psi`` (inverse of _cylindrical)."""
+    return hub + z[:, None] * direction + rho[:, None] * (np.cos(psi)[:, None] * _E1 + np.sin(psi)[:, None] * _E2)
 
 
 def _cylindrical(x: np.ndarray, hub: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -193,4 +198,4 @@ def crimp_path(x0: np.ndarray, x1: np.ndarray, s: float, *, hub: np.ndarray, dir
     z1, r1, p1 = _cylindrical(x1, hub, direction)
     dp = np.mod(p1 - p0 + math.pi, TWO_PI) - math.pi
     z, r, p = z0 + s * (z1 - z0), r0 + s * (r1 - r0), p0 + s * dp
-    return hub + z[:, None] * direction + r[:, None] * (np.cos(p)[:, None] * _E1 + np.sin(p)[:, None] * _E2)
+    return _from_cylindrical(z, r, p, hub, direction)

@@ -19,12 +19,13 @@ makes the snap a viscous motion the steps can follow.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from contour_fenicsx.errors import InputError
-from contour_fenicsx.meshes.braid import smoothstep
+from contour_fenicsx.meshes.braid import _merge_hub_vertices, smoothstep
 from contour_fenicsx.meshes.braid_crimp import crimp_path, crimped_shape
 from contour_fenicsx.solvers import StepperOptions
 from contour_fenicsx.tags import HUB
@@ -59,12 +60,9 @@ class CrimpTarget:
             try:
                 g = bm.geometry
                 cs = crimped_shape(g, lumen_radius_mm=lumen_radius_mm, gap_mm=gap_mm)
-                hub_idx = np.flatnonzero(g.vertex_tag == HUB)
-                keep = np.ones(g.n_vertices, dtype=bool)
-                keep[hub_idx[1:]] = False
-                merged_hub = int(np.count_nonzero(keep[: hub_idx[0]]))
-                x_ref, x_c = g.x[keep].copy(), cs.x[keep].copy()
-                x_ref[merged_hub] = x_c[merged_hub] = g.proximal_pole.mean(axis=0)
+                # the merged-hub numbering of build_braid_mesh (the hub at the mean pole in both states)
+                x_ref = _merge_hub_vertices(g)[0]
+                x_c = _merge_hub_vertices(dataclasses.replace(g, x=cs.x))[0]
                 payload = dict(x_ref=x_ref, x_c=x_c, hub=cs.hub, direction=cs.direction, length=cs.length_mm,
                                summary={"cylinder_radii_mm": cs.cylinder_radii_mm.tolist(),
                                         "cylinders_per_family": cs.cylinders_per_family,
@@ -93,14 +91,18 @@ class CrimpTarget:
 
     def displacement(self, *, t0: float, duration: float):
         """``f(t, X)`` -> displacement along the crimp path, C1 in time from ``t0`` to ``t0 + duration``."""
-        cache: dict = {}
+        targets: dict = {}
+        last: dict = {}  # the beam asks once per displacement component: compute the path once per time
 
         def f(t: float, X: np.ndarray) -> np.ndarray:
             key = (X.shape, float(X.sum()))
-            if key not in cache:
-                cache[key] = self.lookup(X)
-            s = float(smoothstep((t - t0) / duration)) if duration > 0 else 1.0
-            return crimp_path(X, cache[key], s, hub=self.hub, direction=self.direction) - X
+            if key not in targets:
+                targets[key] = self.lookup(X)
+            if last.get("key") != (key, t):
+                s = float(smoothstep((t - t0) / duration)) if duration > 0 else 1.0
+                last["key"] = (key, t)
+                last["u"] = crimp_path(X, targets[key], s, hub=self.hub, direction=self.direction) - X
+            return last["u"]
 
         return f
 
@@ -120,8 +122,7 @@ def drive_onto_crimped_shape(beam, target: CrimpTarget, *, t0: float, duration: 
                          "(RayleighDamping(beta_s > 0)): the twist of the wires snaps half-way otherwise")
     everything = np.arange(beam.n_vertices, dtype=np.int32)
     beam.clear_conditions()
-    beam.prescribe(everything, displacement=target.displacement(t0=t0, duration=duration), rotation=np.zeros(3),
-                   components=(0, 1, 2))
+    beam.prescribe(everything, displacement=target.displacement(t0=t0, duration=duration))
     beam.prescribe(HUB, rotation=np.zeros(3))
     dt = duration / steps
     try:

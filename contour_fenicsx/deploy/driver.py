@@ -110,9 +110,12 @@ class Deployment:
         return dataclasses.replace(o, atol=self.p.newton_atol_N, rtol=self.p.newton_rtol)
 
     # ------------------------------------------------------------------ stepping
-    def _run_stage(self, name: str, t1: float, dt_max: float, *, dt_initial: float | None = None) -> StageRecord:
+    def _run_stage(self, name: str, t1: float, dt_max: float, *, dt_initial: float | None = None,
+                   record: StageRecord | None = None) -> StageRecord:
+        """Step the system from ``self.t`` to ``t1``; the figures go into ``record`` (appended to
+        :attr:`records` and reported to the sink) or, if given, are added to it (the caller finishes it)."""
         system = self.system
-        rec = StageRecord(name=name, t_start=self.t)
+        rec = record if record is not None else StageRecord(name=name, t_start=self.t)
         span = t1 - self.t
         dt_max = min(dt_max, span)
         opts = StepperOptions(dt_initial=min(dt_initial or dt_max, dt_max), dt_min=min(self.p.dt_min_s, dt_max),
@@ -123,7 +126,7 @@ class Deployment:
 
         def on_step(r):
             info = system.info(r)
-            row = self._history_row(name, info, r)
+            row = self._history_row(name, info)
             self.history.append(row)
             rec.steps += 1
             rec.cuts += r.cuts
@@ -146,16 +149,20 @@ class Deployment:
                 f"dt_min_s", diagnostics=exc.diagnostics) from exc
         self.t = t1
         rec.t_end = t1
-        rec.newton_iterations = system.newton_iterations - n0
-        rec.wall_time_s = time.perf_counter() - tic
+        rec.newton_iterations += system.newton_iterations - n0
+        rec.wall_time_s += time.perf_counter() - tic
+        if record is None:
+            self._finish(rec)
+        return rec
+
+    def _finish(self, rec: StageRecord) -> None:
         self.records.append(rec)
-        self.log.info("deploy %s done: %d steps (%d cuts), %d Newton its, %.1f s", name, rec.steps, rec.cuts,
+        self.log.info("deploy %s done: %d steps (%d cuts), %d Newton its, %.1f s", rec.name, rec.steps, rec.cuts,
                       rec.newton_iterations, rec.wall_time_s)
         if self.sink is not None:
             self.sink.stage_done(rec)
-        return rec
 
-    def _history_row(self, stage: str, info, rec) -> dict:
+    def _history_row(self, stage: str, info) -> dict:
         return {"time_s": info.t, "stage": stage, "A_contact_mm2": info.contact_area_mm2,
                 "hub_position_mm": [float(v) for v in info.hub_position],
                 "active_pairs": info.active_pairs, "kinetic_energy_mJ": info.kinetic_energy_mJ,
@@ -187,9 +194,10 @@ class Deployment:
         path_records = drive_onto_crimped_shape(beam, target, t0=0.0, duration=T)
         rec.steps += len(path_records)
         rec.cuts += sum(r.cuts for r in path_records)
-        path_its = sum(r.iterations for r in path_records)
+        rec.newton_iterations += sum(r.iterations for r in path_records)
+        rec.wall_time_s += time.perf_counter() - tic
         self.log.info("deploy crimp: on the crimped shape (length %.2f mm) after %d steps, %d Newton its, %.1f s",
-                      target.length_mm, len(path_records), path_its, time.perf_counter() - tic)
+                      target.length_mm, rec.steps, rec.newton_iterations, rec.wall_time_s)
         hub, d = target.hub, target.direction
         tip = 1.0 + target.length_mm + TIP_CLEARANCE_MM
         cath = CatheterLumen(hub - d, d, p.catheter_radius_mm, tip, wall_thickness_mm=p.catheter_wall_mm)
@@ -200,15 +208,10 @@ class Deployment:
                               solver_options=self._solver_options(beam))
         self.system = system
         self.t = T
-        settle = self._run_stage("crimp", T + p.crimp_settle_time_s, p.crimp_settle_time_s / 10,
-                                 dt_initial=p.crimp_settle_time_s / 100)
-        self.records.remove(settle)
-        rec.steps += settle.steps
-        rec.cuts += settle.cuts
-        rec.newton_iterations = path_its + settle.newton_iterations
-        rec.t_end = self.t
-        rec.wall_time_s = time.perf_counter() - tic
-        self.records.append(rec)
+        self._run_stage("crimp", T + p.crimp_settle_time_s, p.crimp_settle_time_s / 10,
+                        dt_initial=p.crimp_settle_time_s / 100, record=rec)
+        rec.wall_time_s = time.perf_counter() - tic  # the whole stage, building the coupled system included
+        self._finish(rec)
         z = (beam.vertex_positions() - hub) @ d  # the settled length (the wires relax along the lumen too)
         self.crimp_length_mm = self.comm.allreduce(float(z.max(initial=0.0)), op=MPI.MAX)
         meta = {"stage": "crimp", "t": self.t, "crimp_length_mm": self.crimp_length_mm,

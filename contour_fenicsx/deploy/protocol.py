@@ -134,8 +134,7 @@ class DeploymentParameters:
         if self.friction not in FRICTION_CASES:
             raise InputError(f"friction must be one of {', '.join(FRICTION_CASES)}, got {self.friction!r}")
         positive = ("max_element_length_mm", "proximal_zone_half_angle_deg", "catheter_radius_mm", "catheter_wall_mm",
-                    "rayleigh_alpha_per_s",
-                    "d1_damping_factor", "wire_wire_penalty_scale", "catheter_penalty_scale", "wall_penalty_scale",
+                    "rayleigh_alpha_per_s", "d1_damping_factor", "wire_wire_penalty_scale", "catheter_penalty_scale", "wall_penalty_scale",
                     "max_penetration_wire_radii", "axial_step_mm", "crimp_time_s", "crimp_settle_time_s",
                     "settle_time_s", "approach_time_s", "blooming_time_s", "release_time_s", "max_release_time_s",
                     "kinetic_energy_tol_mJ", "newton_rtol", "newton_atol_N", "dt_min_s")
@@ -143,15 +142,14 @@ class DeploymentParameters:
             v = getattr(self, n)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(f"DeploymentParameters.{n} must be a positive number, got {v!r}")
-        if not (isinstance(self.rayleigh_beta_s, (int, float)) and math.isfinite(self.rayleigh_beta_s)
-                and self.rayleigh_beta_s >= 0):
-            raise InputError(f"rayleigh_beta_s must be a number >= 0 (s), got {self.rayleigh_beta_s!r}")
-        for n in ("release_height_mm", "hub_final_offset_mm", "early_mu", "contact_smoothing_wire_radii"):
+        for n in ("rayleigh_beta_s", "early_mu", "contact_smoothing_wire_radii"):
+            v = getattr(self, n)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise InputError(f"DeploymentParameters.{n} must be a number >= 0, got {v!r}")
+        for n in ("release_height_mm", "hub_final_offset_mm"):
             v = getattr(self, n)
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
                 raise InputError(f"DeploymentParameters.{n} must be a finite number, got {v!r}")
-        if self.early_mu < 0 or self.contact_smoothing_wire_radii < 0:
-            raise InputError("early_mu and contact_smoothing_wire_radii must be >= 0")
         if self.max_release_time_s < self.release_time_s:
             raise InputError("max_release_time_s must be at least release_time_s")
         if self.wall_edge_length_mm is not None and not (0.05 <= self.wall_edge_length_mm <= 2.0):

@@ -270,7 +270,8 @@ class DeviceSystem:
     def commit(self, t: float, dt: float) -> None:
         """Accept the step: histories of the beam, wall and contact; new wire-wall activations."""
         tic = time.perf_counter()
-        self._store_increment(dt)
+        if self.use_predictor:
+            self._store_increment(dt)
         self.beam.commit(t, dt)
         if self.wall is not None:
             self.wall.commit(t, dt)

@@ -74,6 +74,11 @@ class Contribution(Protocol):
         """Global (row, col) index pairs needed beyond the FE pattern."""
 
 
+#: MUMPS controls of every factorization here: null-pivot detection (ICNTL(24)) and a workspace 200 %
+#: above MUMPS's estimate (ICNTL(14)), which parallel factorizations with delayed pivots can exceed.
+MUMPS_ICNTL = {24: 1, 14: 200}
+
+
 @dataclass(frozen=True)
 class SolverOptions:
     """Options of :class:`NonlinearSolver`.
@@ -291,8 +296,7 @@ class NonlinearSolver:
                 settings["pc_factor_mat_ordering_type"] = o.ordering
                 settings["pc_factor_shift_type"] = "none"
             if st == "mumps":
-                settings["mat_mumps_icntl_24"] = 1  # null-pivot detection
-                settings["mat_mumps_icntl_14"] = 200
+                settings.update({f"mat_mumps_icntl_{k}": v for k, v in MUMPS_ICNTL.items()})
         settings.update(o.petsc_options)
         for k, v in settings.items():
             opts[f"{p}{k}"] = v

@@ -27,6 +27,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from contour_fenicsx.errors import ConvergenceError
+from contour_fenicsx.solvers.nonlinear import MUMPS_ICNTL
 from contour_fenicsx.wall.model import WallModel
 
 
@@ -78,12 +79,10 @@ class VolumeControl:
         pc.setType("lu")
         pc.setFactorSolverType("mumps")
         self._ksp.setOperators(self._A)
-        # as in NonlinearSolver: more MUMPS workspace (parallel factorizations with delayed pivots
-        # can exceed the estimate) and null-pivot detection
         pc.setFactorSetUpSolverType()
         factor = pc.getFactorMatrix()
-        factor.setMumpsIcntl(14, 200)
-        factor.setMumpsIcntl(24, 1)
+        for k, v in MUMPS_ICNTL.items():  # as in NonlinearSolver
+            factor.setMumpsIcntl(k, v)
 
     def volume(self) -> float:
         """Current enclosed volume."""
@@ -113,7 +112,7 @@ class VolumeControl:
             factor = self._ksp.getPC().getFactorMatrix()
             infog = (factor.getMumpsInfog(1), factor.getMumpsInfog(2))
             if attempt == 0 and infog[0] in (-8, -9, -11, -12, -13, -14, -15, -17, -19, -20):
-                factor.setMumpsIcntl(14, 400)
+                factor.setMumpsIcntl(14, 2 * MUMPS_ICNTL[14])
                 self._A.assemble()  # a new object state: the PC factorizes again, with the larger workspace
                 continue
             raise ConvergenceError(
