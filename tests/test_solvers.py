@@ -234,3 +234,75 @@ def test_divergence_tolerance_stops_a_growing_residual_early(comm):
     assert probe._convergence_test(None, 2, (1.0, 1.0, 1e6)) == R.CONVERGED_ITERATING
     with pytest.raises(Exception, match="divergence_tolerance"):
         SolverOptions(divergence_tolerance=0.5)
+
+
+def _arctan_problem(comm, u0):
+    """One unknown per cell of a DG0 space: F(u) = arctan(u) = 0. Newton from |u0| = 1.3917452 cycles
+    between u0 and -u0 (the classic 2-cycle); from larger |u0| it diverges."""
+    mesh = dolfinx.mesh.create_unit_interval(comm, 2)
+    V = dolfinx.fem.functionspace(mesh, ("DG", 0))
+    u = dolfinx.fem.Function(V)
+    u.x.array[:] = u0
+    F = ufl.atan(u) * ufl.TestFunction(V) * ufl.dx
+    return u, F
+
+
+U_CYCLE = 1.3917452002707350  # x with 2 x = (1 + x^2) arctan(x)
+
+
+@pytest.mark.mpi
+def test_newton_2_cycle_is_broken_by_halving_the_returning_update(comm):
+    u, F = _arctan_problem(comm, U_CYCLE)
+    plain = NonlinearSolver(F, u, options=SolverOptions(atol=1e-12, max_iterations=20), prefix="t_cyc0_")
+    rep = plain.solve()
+    assert not rep.converged and plain.cycle_breaks == 0
+    r = rep.residual_norms
+    assert abs(r[-1] - r[-3]) < 1e-6 * r[-1]  # it really alternates
+    u.x.array[:] = U_CYCLE
+    fixed = NonlinearSolver(F, u, options=SolverOptions(atol=1e-12, max_iterations=20, break_cycles=True),
+                            prefix="t_cyc1_")
+    rep = fixed.solve()
+    assert rep.converged, rep.summary()
+    assert fixed.cycle_breaks >= 1
+    assert np.max(np.abs(u.x.array)) < 1e-10
+
+
+@pytest.mark.mpi
+def test_update_limiter_and_update_norm_cap_scale_every_update(comm):
+    """From u0 = 3 Newton on arctan diverges; with every update capped at 0.5 it converges."""
+    u, F = _arctan_problem(comm, 3.0)
+    rep = NonlinearSolver(F, u, options=SolverOptions(atol=1e-12, max_iterations=30), prefix="t_lim0_").solve()
+    assert not rep.converged
+    seen = []
+
+    def limiter(y):
+        m = comm.allreduce(float(np.max(np.abs(y.getArray(readonly=True)), initial=0.0)), op=MPI.MAX)
+        seen.append(m)
+        return 1.0 if m <= 0.5 else 0.5 / m
+
+    u.x.array[:] = 3.0
+    s = NonlinearSolver(F, u, options=SolverOptions(atol=1e-12, max_iterations=30), prefix="t_lim1_",
+                        update_limiter=limiter)
+    rep = s.solve()
+    assert rep.converged, rep.summary()
+    assert s.limited_updates >= 1 and max(seen) > 0.5
+    assert np.max(np.abs(u.x.array)) < 1e-10
+    u.x.array[:] = 3.0  # the same with the 2-norm cap (2 cells: |y|_2 = sqrt(2) |y_i|)
+    rep = NonlinearSolver(F, u, options=SolverOptions(atol=1e-12, max_iterations=30,
+                                                      max_update_norm=0.5 * np.sqrt(2 * comm.size)),
+                          prefix="t_lim2_").solve()
+    assert rep.converged, rep.summary()
+
+
+@pytest.mark.mpi
+def test_stagnation_below_its_tolerance_counts_as_converged(comm):
+    """The 2-cycle's residual norm stays at 0.67 (arctan(1.39) = 0.948 per cell of size 0.5, two cells):
+    accepted with stagnation_atol = 1, not with 0.5."""
+    u, F = _arctan_problem(comm, U_CYCLE)
+    rep = NonlinearSolver(F, u, options=SolverOptions(atol=1e-12, max_iterations=20, stagnation_atol=0.5),
+                          prefix="t_stag0_").solve()
+    assert not rep.converged
+    u.x.array[:] = U_CYCLE
+    rep = NonlinearSolver(F, u, options=SolverOptions(atol=1e-12, max_iterations=20, stagnation_atol=1.0),
+                          prefix="t_stag1_").solve()
+    assert rep.converged and rep.reason_name == "CONVERGED_ITS" and rep.iterations == 3

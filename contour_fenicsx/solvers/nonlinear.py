@@ -101,6 +101,19 @@ class SolverOptions:
             converged. Stiff problems (slender beams: EA L^2/EI ~ 1e7) reach
             a residual round-off floor far above ``rtol`` times a small
             load step's residual while the updates fall to ~1e-15.
+        stagnation_atol: If > 0, an iterate (from the third on) whose
+            residual 2-norm is below this value and has not halved since
+            the one two iterations before counts as converged. For
+            non-smooth problems: with many contacts Newton can cycle between
+            two contact states whose residuals differ little (measured on the
+            release of a 2 x 4 braid: 7.0e-4 N, alternating in the fourth
+            digit, from a first residual of 8.8e-2 N) and no step size ends
+            the cycle. The report says which test ended the solve.
+        break_cycles: When an iterate's residual is within 5 % of the one
+            two iterations before (Newton alternating between two states, as
+            at the contact switches of touching wires), the next update is
+            halved: it lands half-way between the two states instead of
+            returning to the earlier one.
         divergence_tolerance: If > 0, a solve stops as diverged as soon as
             the residual exceeds this multiple of the first residual (the
             caller cuts the step instead of iterating on garbage).
@@ -120,6 +133,8 @@ class SolverOptions:
     line_search: str = "basic"
     max_update_norm: float = 0.0
     update_atol: float = 0.0
+    stagnation_atol: float = 0.0
+    break_cycles: bool = False
     divergence_tolerance: float = 0.0
     matrix_type: str = "aij"
     petsc_options: dict = field(default_factory=dict)
@@ -133,8 +148,9 @@ class SolverOptions:
             raise InputError(f"matrix_type must be 'aij' or 'baij', got {self.matrix_type!r}")
         if self.max_iterations < 1:
             raise InputError(f"max_iterations must be >= 1, got {self.max_iterations}")
-        if not (self.atol >= 0 and self.rtol >= 0 and self.stol >= 0 and self.update_atol >= 0):
-            raise InputError("atol, rtol, stol and update_atol must be >= 0")
+        if not (self.atol >= 0 and self.rtol >= 0 and self.stol >= 0 and self.update_atol >= 0
+                and self.stagnation_atol >= 0):
+            raise InputError("atol, rtol, stol, update_atol and stagnation_atol must be >= 0")
         if not (self.divergence_tolerance == 0 or self.divergence_tolerance > 1):
             raise InputError(f"divergence_tolerance must be 0 (off) or > 1, got {self.divergence_tolerance}")
 
@@ -195,6 +211,10 @@ class NonlinearSolver:
         options: Tolerances and linear solver.
         prefix: PETSc options prefix (unique per solver instance).
         form_compiler_options, jit_options: Passed to dolfinx form compilation.
+        update_limiter: Optional ``f(y) -> factor``: called with every Newton
+            update ``y`` (global vector; collective); a factor below 1 scales
+            the update down (a trust region on the unknowns the caller knows
+            the meaning of, e.g. nodal translations).
     """
 
     def __init__(
@@ -209,8 +229,10 @@ class NonlinearSolver:
         prefix: str = "cfx_",
         form_compiler_options: dict | None = None,
         jit_options: dict | None = None,
+        update_limiter: Callable[[PETSc.Vec], float] | None = None,
     ) -> None:
         self.options = options or SolverOptions()
+        self.update_limiter = update_limiter
         self.u = _as_list(u)
         F = _as_list(F)
         if len(F) != len(self.u):
@@ -231,6 +253,9 @@ class NonlinearSolver:
         self._pattern_versions = None
         self._extended = None
         self.pattern_updates = 0  # in-place pattern extensions (diagnostics)
+        self.cycle_breaks = 0  # halved updates (SolverOptions.break_cycles)
+        self.limited_updates = 0  # updates scaled down by update_limiter
+        self._fnorms: list[float] = []
         self._callback_error = None
         self.A = None
         self.b = dolfinx.fem.petsc.create_vector(self.spaces, kind="mpi")
@@ -304,20 +329,26 @@ class NonlinearSolver:
         for k in settings:
             del opts[f"{p}{k}"]
         self.snes.setFunction(self._residual_cb, self.b)
-        if o.max_update_norm > 0:
-            ls = self.snes.getLineSearch()
-            ls.setType("basic")
+        if o.max_update_norm > 0 or o.break_cycles or self.update_limiter is not None:
+            self.snes.getLineSearch().setType("basic")
             cap = float(o.max_update_norm)
 
-            def _precheck(_ls, _x, y):
+            def _precheck(_x, y):
+                f = self._fnorms
+                if o.break_cycles and len(f) >= 3 and abs(f[-1] - f[-3]) <= 0.05 * f[-1]:
+                    y.scale(0.5)  # a 2-cycle: this update would return to the iterate before; go half-way
+                    self.cycle_breaks += 1
                 ny = y.norm()
-                if ny > cap:
+                if cap > 0 and ny > cap:
                     y.scale(cap / ny)
-                    return True
-                return False
+                if self.update_limiter is not None:
+                    factor = float(self.update_limiter(y))
+                    if factor < 1.0:
+                        y.scale(factor)
+                        self.limited_updates += 1
 
-            ls.setPreCheck(_precheck)
-        if o.update_atol > 0 or o.divergence_tolerance > 0:
+            self.snes.setLineSearchPreCheck(_precheck)
+        if o.update_atol > 0 or o.divergence_tolerance > 0 or o.stagnation_atol > 0 or o.break_cycles:
             self.snes.setConvergenceTest(self._convergence_test)
         self.snes.setConvergenceHistory(reset=True)
 
@@ -328,6 +359,8 @@ class NonlinearSolver:
         xnorm, ynorm, fnorm = (float(v) for v in norms)
         if it == 0:
             self._fnorm0 = fnorm
+            self._fnorms = []
+        self._fnorms.append(fnorm)
         if not np.isfinite(fnorm):
             return R.DIVERGED_FNORM_NAN
         if fnorm < o.atol:
@@ -338,6 +371,9 @@ class NonlinearSolver:
             return R.CONVERGED_SNORM_RELATIVE
         if it > 0 and ynorm < o.update_atol:
             return R.CONVERGED_SNORM_RELATIVE
+        if (it >= 3 and o.stagnation_atol > 0 and fnorm < o.stagnation_atol
+                and fnorm > 0.5 * self._fnorms[-3]):
+            return R.CONVERGED_ITS
         if it > 0 and o.divergence_tolerance > 0 and fnorm > o.divergence_tolerance * self._fnorm0:
             return R.DIVERGED_DTOL
         if it >= o.max_iterations:
