@@ -300,3 +300,38 @@ def test_exclusions_can_change_between_steps_and_queries(comm):
     phi, _ = cath.signed_distance(q)
     assert phi[0] == pytest.approx(0.2) and phi[1] < 0 and phi[2] > 0.2
     np.testing.assert_array_equal(cath.inside_lumen(q), [True, False, False])
+
+
+def test_wire_wire_contact_fades_in_next_to_excluded_vertices(comm):
+    """With an exclusion ramp the weight of a node is the smoothstep of its distance along the wire from the
+    excluded vertices, and the force of a crossing inside the ramp is scaled by the weights there."""
+    import dataclasses
+
+    solver, contact, (u, w) = scene(comm)
+    body = contact.wires[0]
+    f_full = contact.state().summary["pairs"]["wire-wire"]["normal_force_N"]
+    assert f_full > 0
+    contact.options = dataclasses.replace(contact.options, exclusion_ramp_mm=0.5)
+    # exclude the vertex at the fixed end of the crossing wire: the crossing sits 0.3 mm from it
+    c70, s70 = np.cos(np.radians(70)), np.sin(np.radians(70))
+    end_pt = np.array([0.5 - 0.3 * c70, 0.003 - 0.3 * s70])
+    X = body.mesh.geometry.x
+    mesh = body.mesh
+    mesh.topology.create_connectivity(0, 1)
+    mesh.topology.create_connectivity(1, 0)
+    nv = mesh.topology.index_map(0).size_local + mesh.topology.index_map(0).num_ghosts
+    geo = dolfinx.mesh.entities_to_geometry(mesh, 0, np.arange(nv, dtype=np.int32)).ravel()
+    end_v = np.flatnonzero(np.linalg.norm(X[geo][:, :2] - end_pt, axis=1) < 1e-9).astype(np.int32)
+    contact.set_excluded_vertices(body, "wire-wire", end_v)
+    ww = contact.node_ww
+    d_end = np.linalg.norm(contact.x_ref[:, :2] - end_pt, axis=1)
+    zc = (R_WIRE + 0.5 * T_WALL - 2e-3) + 2 * R_WIRE - 2e-3  # the crossing wire's height (see scene)
+    on_wire = (np.abs((contact.x_ref[:, :2] - end_pt) @ np.array([-s70, c70])) < 1e-9) & \
+        (np.abs(contact.x_ref[:, 2] - zc) < 1e-9)
+    s = np.clip(d_end[on_wire] / 0.5, 0, 1)
+    np.testing.assert_allclose(ww[on_wire], s * s * (3 - 2 * s), atol=1e-12)
+    np.testing.assert_array_equal(ww[~on_wire], 1.0)
+    st = contact.state().summary["pairs"]["wire-wire"]
+    w_mid = (lambda q: q * q * (3 - 2 * q))(0.3 / 0.5)
+    # the crossing point lies at the wire's middle node: its force is scaled by the ramp weight there
+    assert 0.5 * w_mid * f_full < st["normal_force_N"] < f_full

@@ -149,7 +149,8 @@ def test_wire_wire_tangent_matches_finite_differences(angle_deg, mu, stick_only,
 
     def fun(X, jac):
         return [K.eval_wire_wire_pieces(X, xn, pn, pc, pw, prad, plen, pprev, pnext, cand, GX, GW, 100.0, 50.0,
-                                        0.5, mu, stick_only, g0, S_LO, S_HI, 2, 4, keys, tau, jac)]
+                                        0.5, mu, stick_only, g0, S_LO, S_HI, 2, 4, keys, tau, jac,
+                                        np.ones(len(X)))]
 
     err, recs = _fd_error(fun, x)
     kinds = recs[0][4][:, K.II_KIND]
@@ -308,3 +309,22 @@ def test_penalty_potential_is_the_integral_of_the_normal_law():
         de = np.gradient(e, p)
         np.testing.assert_allclose(de[5:-5], tn[5:-5], atol=1e-3 * eps * p.max())
     np.testing.assert_allclose(penalty_potential(0.02, eps), 0.5 * eps * 0.02**2)
+
+
+def test_wire_wire_forces_scale_with_the_zone_weights_of_the_nodes():
+    rng = np.random.default_rng(5)
+    x, P = _two_wires(70.0, rng)
+    pn, pc, pw, po, pper, pprev, pnext, pown, prad, plen = P
+    cand = np.array([[i, j] for i in range(len(pn)) for j in range(len(pn)) if pw[i] == 0 and pw[j] == 1])
+
+    def ev(w):
+        return K.eval_wire_wire_pieces(x, x, pn, pc, pw, prad, plen, pprev, pnext, cand, GX, GW, 100.0, 50.0,
+                                       0.5, 0.0, False, 0.0, S_LO, S_HI, 2, 4, NO_KEYS, NO_TAU, False, w)
+
+    full = ev(np.ones(len(x)))
+    half = ev(np.full(len(x), 0.5))
+    none = ev(np.zeros(len(x)))
+    assert len(full[0]) > 0
+    np.testing.assert_allclose(half[1], 0.25 * full[1], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(half[3][:, K.FI_ZONE], 0.25)
+    assert np.abs(none[1]).max(initial=0.0) == 0.0

@@ -39,7 +39,8 @@ FI_WEIGHT = 5
 FI_POINT = 6  # 3 entries: slave contact point
 FI_NORMAL = 9  # 3 entries
 FI_SLIPINC = 12  # |tangential relative displacement increment|
-N_FINFO = 13
+FI_ZONE = 13  # weight of the wire-wire contact next to an excluded zone (1 elsewhere, see eval_wire_wire_pieces)
+N_FINFO = 14
 # integer info
 II_KIND = 0
 II_SLAVE = 1
@@ -722,6 +723,7 @@ def _store(m, nodes, R, J, fi, ii, keys, nodes_k, Rk, Jk, want_jac, g, tn, tt, o
     fi[m, FI_POINT:FI_POINT + 3] = point
     fi[m, FI_NORMAL:FI_NORMAL + 3] = nrm
     fi[m, FI_SLIPINC] = slipinc
+    fi[m, FI_ZONE] = 1.0
     ii[m, II_KIND] = kind
     ii[m, II_SLAVE] = slave
     ii[m, II_MASTER] = master
@@ -1515,9 +1517,18 @@ def _angle_weight_chords(Xs, chs, Xt, cht, s_lo, s_hi):
 
 
 @njit(cache=True)
+def _zone_weight(node_w, nodes, c):
+    """Contact weight of a piece at the point with shape coefficients ``c``, clipped to [0, 1]."""
+    z = 0.0
+    for q in range(3):
+        z += c[q] * node_w[nodes[q]]
+    return min(1.0, max(0.0, z))
+
+
+@njit(cache=True)
 def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radius, piece_len0, piece_prev,
                           piece_next, cand, gp_u, gp_w, eps_point, eps_line, kt, mu, stick_only, g0, s_lo, s_hi,
-                          n_partner, n_slot, h_keys, h_tau, want_jac):
+                          n_partner, n_slot, h_keys, h_tau, want_jac, node_w):
     """Wire-wire contact between C1 centreline pieces; ``cand`` sorted by slave, master wire.
 
     Point contact at the closest points of two pieces (interior to both),
@@ -1528,6 +1539,13 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
     contact (falling back to the neighbouring slave pieces' entries, so a
     crossing keeps its history when it moves on to the next piece) and
     1 + Gauss index for line contact.
+
+    ``node_w``: contact weight per node in [0, 1] (0 inside a zone where
+    wire-wire contact is off, ramping up next to it). A contact point's
+    force and tangent are scaled by the product of the two pieces' weights
+    interpolated at its parameters (the tangent leaves out the weights'
+    derivatives), so that a crossing that slides out of an excluded zone
+    takes up its force gradually instead of at once.
     """
     ng = gp_u.shape[0]
     nc = cand.shape[0]
@@ -1625,14 +1643,16 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
                 tau = _history(h_keys, h_tau, key, alt1, alt2)
                 Rk, Jk, tn, tt, stick = _penalty_friction(g, dg, Hg, n, dn, cc, dc, du, ddu, eps_point,
                                                           kt * eps_point, mu, stick_only, 1.0, tau, want_jac, g0)
+                zw = _zone_weight(node_w, ns_, cu) * _zone_weight(node_w, nt_, cv)
                 if want_jac:
                     for a in range(18):
                         for b in range(18):
-                            Jk[a, b] = w * Jk[a, b] + Rk[a] * dw[b]
-                Rk = w * Rk
+                            Jk[a, b] = zw * (w * Jk[a, b] + Rk[a] * dw[b])
+                Rk = (zw * w) * Rk
                 slipinc = np.sqrt(max(0.0, du @ du - (du @ n) ** 2))
-                _store(m, nodes, R, J, fi, ii, keys, nodes6, Rk, Jk, want_jac, g, tn, tt, w, Bs, n, slipinc,
+                _store(m, nodes, R, J, fi, ii, keys, nodes6, Rk, Jk, want_jac, g, tn, tt, w * zw, Bs, n, slipinc,
                        KIND_POINT, s, t, partner, 0, stick, key)
+                fi[m, FI_ZONE] = zw
                 m += 1
             # ---- line contact, per Gauss point and master wire
             for gi in range(ng):
@@ -1706,9 +1726,17 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
                                 for b in range(18):
                                     Jk[a, b] = (1.0 - w) * Jk[a, b] - Rk[a] * dw[b]
                         Rk = (1.0 - w) * Rk
+                    zw = _zone_weight(node_w, ns_, cu) * _zone_weight(node_w, nt_, cv)
+                    if zw < 1.0:
+                        if want_jac:
+                            for a in range(18):
+                                for b in range(18):
+                                    Jk[a, b] = zw * Jk[a, b]
+                        Rk = zw * Rk
                     slipinc = np.sqrt(max(0.0, du @ du - (du @ n) ** 2))
-                    _store(m, nodes, R, J, fi, ii, keys, nodes6, Rk, Jk, want_jac, g, tn, tt, omega * (1.0 - w),
-                           xs, n, slipinc, KIND_LINE, s, t, partner, 1 + gi, stick, key)
+                    _store(m, nodes, R, J, fi, ii, keys, nodes6, Rk, Jk, want_jac, g, tn, tt,
+                           omega * (1.0 - w) * zw, xs, n, slipinc, KIND_LINE, s, t, partner, 1 + gi, stick, key)
+                    fi[m, FI_ZONE] = zw
                     m += 1
             k0 = k1
         if sweep == 0:

@@ -64,6 +64,15 @@ class ContactOptions:
         wire_wire: Search wire-wire contact at all.
         grid_cell_factor: Broad-phase grid cell size relative to the mean
             grown box size.
+        exclusion_ramp_mm: Length along the wires over which wire-wire
+            contact fades in next to vertices excluded from it (0: on/off).
+            With on/off, a crossing that slides out of an excluded zone
+            (the braid's pole zones, where the wires overlap) takes up its
+            whole penetration force at once, and Newton cycles between the
+            two sides (measured on a 2 x 4 deployment: a crossing 0.8 wire
+            radii deep at the zone edge). With a ramp, the force is scaled by
+            the smoothstep of the distance from the zone and the penetration
+            reported for such points is scaled alike.
         tangent_chunk: Slaves per chunk when tangent blocks are evaluated and
             inserted (bounds the memory of the dense blocks).
     """
@@ -77,8 +86,11 @@ class ContactOptions:
     wire_wire: bool = True
     grid_cell_factor: float = 1.0
     tangent_chunk: int = 4096
+    exclusion_ramp_mm: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.exclusion_ramp_mm) and self.exclusion_ramp_mm >= 0):
+            raise InputError(f"exclusion_ramp_mm must be >= 0 (0: on/off), got {self.exclusion_ramp_mm!r}")
         if self.skin_mm is not None and not (math.isfinite(self.skin_mm) and self.skin_mm > 0):
             raise InputError(f"ContactOptions.skin_mm must be positive, got {self.skin_mm!r}")
         if self.exclude_neighbours < 2:
@@ -304,7 +316,27 @@ class ContactContribution:
          self.piece_next, piece_owner, self.piece_radius, self.piece_len0) = K.build_pieces(
             self.seg_nodes, self.seg_wire, self.seg_prev, self.seg_next, self.seg_radius, self.x_ref)
         self.owned_pieces = np.flatnonzero(np.isin(piece_owner, self.owned_segs)).astype(np.int64)
-        self.piece_excl = self.node_excl[WIRE_WIRE][self.piece_nodes].any(axis=1)
+        self._set_wire_wire_weights(self.node_excl[WIRE_WIRE])
+
+    def _set_wire_wire_weights(self, excluded: np.ndarray) -> None:
+        """Node weights of wire-wire contact and the excluded pieces, from the excluded nodes."""
+        ramp = self.options.exclusion_ramp_mm
+        w = np.where(excluded, 0.0, 1.0)
+        if ramp > 0 and excluded.any() and not excluded.all():
+            from scipy.sparse import coo_matrix
+            from scipy.sparse.csgraph import dijkstra
+
+            a, b = self.seg_nodes[:, 0], self.seg_nodes[:, 1]
+            n = self.n_nodes
+            g = coo_matrix((np.concatenate([self.seg_len0, self.seg_len0]), (np.concatenate([a, b]),
+                                                                            np.concatenate([b, a]))), shape=(n, n))
+            d = dijkstra(g.tocsr(), directed=False, indices=np.flatnonzero(excluded), min_only=True, limit=ramp)
+            s = np.clip(np.where(np.isfinite(d), d, ramp) / ramp, 0.0, 1.0)
+            w = s * s * (3.0 - 2.0 * s)
+            self.piece_excl = excluded[self.piece_nodes].all(axis=1)
+        else:
+            self.piece_excl = excluded[self.piece_nodes].any(axis=1)
+        self.node_ww = w
 
     def _setup_walls(self, node_off) -> None:
         comm = self.comm
@@ -434,7 +466,8 @@ class ContactContribution:
                 r = K.eval_wire_wire_pieces(x, xn, self.piece_nodes, self.piece_coef, self.piece_wire,
                                             self.piece_radius, self.piece_len0, self.piece_prev, self.piece_next,
                                             self.cand_ww[sl], gx, gw, law.penalty_point_N_per_mm, eps_l, kt, mu, st, law.smoothing_mm,
-                                            self._s_lo, self._s_hi, NP, NS, self.h_keys, self.h_tau, want_jac)
+                                            self._s_lo, self._s_hi, NP, NS, self.h_keys, self.h_tau, want_jac,
+                                            self.node_ww)
                 yield RecordSet(*r, WIRE_WIRE)
         for j, b in enumerate(self.walls):
             eps, kt, mu, st = self.laws[WIRE_WALL].kernel_parameters()
@@ -538,7 +571,7 @@ class ContactContribution:
         self.node_excl[pair_type] = mask
         self.seg_excl[pair_type] = mask[self.seg_nodes].any(axis=1)
         if pair_type == WIRE_WIRE:
-            self.piece_excl = mask[self.piece_nodes].any(axis=1)
+            self._set_wire_wire_weights(mask)
         self._x_build = None  # rebuild the candidates at the next evaluation
         self._cache = {}
         self._cache_key = None
@@ -632,9 +665,11 @@ class ContactContribution:
         return ContactState.from_engine(self, self._records(False))
 
     def nodal_forces(self) -> np.ndarray:
-        """Contact force on every contact node (N_nodes, 3), N, summed over ranks."""
+        """Contact force on every contact node (N_nodes, 3), N, summed over ranks, at the bodies' current
+        state (collective)."""
         from mpi4py import MPI
 
+        self.prepare()  # the unknowns may have changed since the last evaluation (e.g. a restored state)
         f = np.zeros((self.n_nodes, 3))
         for rs in self._records(False):
             if len(rs.nodes):

@@ -38,6 +38,9 @@ class ContactState:
             contact, Gauss weight x length in mm for line contact).
         stick: True where the point sticks (or has no friction).
         slip_increment_mm: Tangential relative displacement since the last commit.
+        zone_weight: Wire-wire contact weight next to an excluded zone
+            (``ContactOptions.exclusion_ramp_mm``; 1 elsewhere); the force is
+            scaled by it, and so is the penetration in the summary.
         summary: Counts, forces, maximum penetration per pair type, wall
             contact area (mm^2), penalty energy (mJ = N mm); identical on all
             ranks.
@@ -56,6 +59,7 @@ class ContactState:
     weight: np.ndarray
     stick: np.ndarray
     slip_increment_mm: np.ndarray
+    zone_weight: np.ndarray | None = None
     summary: dict = field(default_factory=dict)
 
     @property
@@ -85,6 +89,7 @@ class ContactState:
             point=fi[:, K.FI_POINT:K.FI_POINT + 3], normal_traction=fi[:, K.FI_TN],
             tangential_traction=fi[:, K.FI_TT:K.FI_TT + 3], weight=fi[:, K.FI_WEIGHT],
             stick=ii[:, K.II_STICK].astype(bool), slip_increment_mm=fi[:, K.FI_SLIPINC],
+            zone_weight=fi[:, K.FI_ZONE],
         )
         summary: dict = {"pairs": {}}
         names = sorted(set(eng.laws.pair_types()) | set(ptype.tolist()))
@@ -107,7 +112,7 @@ class ContactState:
             n_act = comm.allreduce(int(m.sum()), op=MPI.SUM)
             if n_act == 0 and name not in {r.pair_type for r in recs}:
                 continue
-            pen = float(-st.gap_mm[m].min()) if m.any() else 0.0
+            pen = float((-st.gap_mm[m] * st.zone_weight[m]).max()) if m.any() else 0.0
             summary["pairs"][name] = {
                 "active_points": n_act,
                 "sticking_points": comm.allreduce(int((m & st.stick).sum()), op=MPI.SUM),
