@@ -216,6 +216,27 @@ def test_stepper_gives_up_below_dt_min():
     assert m.x == 0.0  # the last committed state is kept
 
 
+def test_stepper_forces_a_step_that_cycles_at_a_small_residual_only_when_allowed():
+    m = _ToyModel()
+
+    def cycling(t, dt):
+        m.x = t  # the state moves on, but Newton never reports convergence (a contact cycle)
+        return SolveReport(False, -5, "DIVERGED_MAX_IT", 12, [0.5, 0.02, 0.05, 0.02])
+
+    m.step = cycling
+    with pytest.raises(ConvergenceError):
+        AdaptiveStepper(m, StepperOptions(dt_initial=0.1, dt_min=0.01, dt_max=0.1)).run(0.0, 0.2)
+    m.x = 0.0
+    m.committed.clear()
+    recs = AdaptiveStepper(m, StepperOptions(dt_initial=0.1, dt_min=0.01, dt_max=0.1, accept_residual=0.03,
+                                             accept_below_dt=0.05)).run(0.0, 0.2)
+    assert recs and all(r.forced for r in recs) and abs(recs[-1].t - 0.2) < 1e-12
+    assert all(r.dt <= 0.05 for r in recs)  # forced only once the step fell to accept_below_dt
+    m.x = 0.0
+    with pytest.raises(ConvergenceError):  # a larger residual is never forced
+        AdaptiveStepper(m, StepperOptions(dt_initial=0.1, dt_min=0.01, dt_max=0.1, accept_residual=0.01)).run(0.0, 0.2)
+
+
 def test_divergence_tolerance_stops_a_growing_residual_early(comm):
     """divergence_tolerance: iterating stops (DIVERGED_DTOL) once the residual grows past the factor."""
     from petsc4py import PETSc

@@ -102,18 +102,18 @@ class SolverOptions:
             a residual round-off floor far above ``rtol`` times a small
             load step's residual while the updates fall to ~1e-15.
         stagnation_atol: If > 0, an iterate (from the third on) whose
-            residual 2-norm is below this value and has not halved since
-            the one two iterations before counts as converged. For
+            residual 2-norm is below this value and not below half of the
+            smallest residual before it counts as converged. For
             non-smooth problems: with many contacts Newton can cycle between
             two contact states whose residuals differ little (measured on the
             release of a 2 x 4 braid: 7.0e-4 N, alternating in the fourth
             digit, from a first residual of 8.8e-2 N) and no step size ends
             the cycle. The report says which test ended the solve.
         break_cycles: When an iterate's residual is within 5 % of the one
-            two iterations before (Newton alternating between two states, as
-            at the contact switches of touching wires), the next update is
-            halved: it lands half-way between the two states instead of
-            returning to the earlier one.
+            two or three iterations before (Newton cycling between two or
+            three states, as at the contact switches of touching wires), the
+            next update is halved: it lands between the states instead of
+            returning to an earlier one.
         divergence_tolerance: If > 0, a solve stops as diverged as soon as
             the residual exceeds this multiple of the first residual (the
             caller cuts the step instead of iterating on garbage).
@@ -335,8 +335,9 @@ class NonlinearSolver:
 
             def _precheck(_x, y):
                 f = self._fnorms
-                if o.break_cycles and len(f) >= 3 and abs(f[-1] - f[-3]) <= 0.05 * f[-1]:
-                    y.scale(0.5)  # a 2-cycle: this update would return to the iterate before; go half-way
+                if o.break_cycles and len(f) >= 3 and any(abs(f[-1] - f[-k]) <= 0.05 * f[-1]
+                                                           for k in range(3, min(len(f), 4) + 1)):
+                    y.scale(0.5)  # a 2- or 3-cycle: this update would return to an earlier iterate
                     self.cycle_breaks += 1
                 ny = y.norm()
                 if cap > 0 and ny > cap:
@@ -372,7 +373,7 @@ class NonlinearSolver:
         if it > 0 and ynorm < o.update_atol:
             return R.CONVERGED_SNORM_RELATIVE
         if (it >= 3 and o.stagnation_atol > 0 and fnorm < o.stagnation_atol
-                and fnorm > 0.5 * self._fnorms[-3]):
+                and fnorm > 0.5 * min(self._fnorms[:-1])):
             return R.CONVERGED_ITS
         if it > 0 and o.divergence_tolerance > 0 and fnorm > o.divergence_tolerance * self._fnorm0:
             return R.DIVERGED_DTOL

@@ -52,6 +52,15 @@ class StepperOptions:
         easy_iterations: A converged step with at most this many Newton
             iterations counts as easy.
         max_steps: Safety limit on accepted steps.
+        accept_residual: If > 0, a step that Newton did not converge even at
+            the smallest step size (or below ``accept_below_dt``) is
+            accepted anyway when its final residual is at most this value
+            and the model's checks pass: a *forced* step
+            (``StepRecord.forced``, logged as a warning). For non-smooth
+            problems whose Newton iterates cycle between contact states at
+            every step size; 0 (default): such a step is an error.
+        accept_below_dt: Steps of at most this size may be forced (with
+            ``accept_residual``); 0: only the smallest one before ``dt_min``.
     """
 
     dt_initial: float
@@ -61,8 +70,12 @@ class StepperOptions:
     shrink: float = 0.5
     easy_iterations: int = 5
     max_steps: int = 100000
+    accept_residual: float = 0.0
+    accept_below_dt: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.accept_residual) and self.accept_residual >= 0):
+            raise InputError(f"accept_residual must be >= 0 (0: off), got {self.accept_residual!r}")
         if not (0 < self.dt_min <= self.dt_initial <= self.dt_max):
             raise InputError(
                 f"need 0 < dt_min <= dt_initial <= dt_max, got {self.dt_min}, {self.dt_initial}, {self.dt_max}"
@@ -82,6 +95,7 @@ class StepRecord:
     cuts: int
     wall_time_s: float
     info: dict = field(default_factory=dict)
+    forced: bool = False
 
 
 class AdaptiveStepper:
@@ -133,6 +147,7 @@ class AdaptiveStepper:
             if t1 - (t + dt) < 0.05 * dt:  # avoid a sliver of a last step
                 dt = t1 - t
             cuts = 0
+            forced = False
             while True:
                 snap = self.model.snapshot()
                 tic = time.perf_counter()
@@ -143,6 +158,14 @@ class AdaptiveStepper:
                 else:
                     reason = self.model.check(report)
                 if reason is None:
+                    break
+                smallest = dt * o.shrink < o.dt_min * (1 - 1e-12) or dt <= o.accept_below_dt
+                forced = (not report.converged and o.accept_residual > 0 and smallest
+                          and report.final_residual <= o.accept_residual and self.model.check(report) is None)
+                if forced:
+                    self.log.warning(f"{self.label}: t={t + dt:.6g} accepted unconverged at the smallest step "
+                                     f"(residual {report.final_residual:.3g} <= {o.accept_residual:.3g}; "
+                                     f"{report.summary()})")
                     break
                 self.model.restore(snap)
                 last_report, last_reason = report, reason
@@ -166,7 +189,7 @@ class AdaptiveStepper:
             t = t + dt
             rec = StepRecord(
                 t=t, dt=dt, iterations=report.iterations, residual=report.final_residual, cuts=cuts,
-                wall_time_s=time.perf_counter() - tic,
+                wall_time_s=time.perf_counter() - tic, forced=forced,
             )
             self.records.append(rec)
             out.append(rec)
