@@ -12,6 +12,10 @@ whole retraction would take at the measured rate. Results go to
 
     .venv/bin/python benchmarks/bench_release.py [--wires-per-layer 4] [--budget-s 120]
 
+Configurations ``grip-*`` hold the crimped part still inside the catheter with
+the deployment's catheter grip (:class:`contour_fenicsx.deploy.grip.CatheterGrip`)
+instead of resolving it by contact alone.
+
 Not a test: a measurement of how far the implicit, contact-resolved release
 is from the time targets of issue 7 (see docs/deploy.md).
 """
@@ -37,6 +41,7 @@ from petsc4py import PETSc
 from contour_fenicsx.beam.model import RayleighDamping
 from contour_fenicsx.contact import CatheterLumen
 from contour_fenicsx.deploy.driver import Deployment
+from contour_fenicsx.deploy.grip import CatheterGrip
 from contour_fenicsx.deploy.protocol import preset
 from contour_fenicsx.deploy.state import load_beam_state
 from contour_fenicsx.deploy.system import DeviceSystem
@@ -44,12 +49,15 @@ from contour_fenicsx.errors import ConvergenceError
 from contour_fenicsx.log import configure
 from contour_fenicsx.meshes.braid import build_braid_mesh
 from contour_fenicsx.solvers import AdaptiveStepper, StepperOptions
+from contour_fenicsx.tags import HUB
 
-#: name: (Newton predictor, friction coefficient of every pair)
+#: name: (Newton predictor, friction coefficient of every pair, catheter grip on the crimped part)
 CONFIGS = {
-    "committed-start-mu0": (False, 0.0),
-    "predictor-mu0": (True, 0.0),
-    "predictor-mu0.05": (True, 0.05),
+    "committed-start-mu0": (False, 0.0, False),
+    "predictor-mu0": (True, 0.0, False),
+    "predictor-mu0.05": (True, 0.05, False),
+    "grip-mu0": (False, 0.0, True),
+    "grip-mu0.05": (False, 0.05, True),
 }
 #: Tip speed of the retraction (mm per pseudo-second).
 TIP_SPEED_MM_PER_S = 12.0
@@ -89,7 +97,7 @@ def _largest_residuals(system, dt: float, n: int = 6) -> dict:
 
 def release(dep: Deployment, crimped: Path, meta: dict, name: str, *, budget_s: float, comm,
             beta_s: float | None = None) -> dict:
-    predictor, mu = CONFIGS[name]
+    predictor, mu, use_grip = CONFIGS[name]
     p = dep.p
     bm = build_braid_mesh(dep.braid_params, comm=comm, merge_hub=True, with_diagnostics=False)
     beam = dep._beam(bm)
@@ -109,11 +117,16 @@ def release(dep: Deployment, crimped: Path, meta: dict, name: str, *, budget_s: 
     def tip(t):
         return max(tip0 - TIP_SPEED_MM_PER_S * (t - t0), 1.0)
 
+    grip = None
+    if use_grip:
+        grip = CatheterGrip(beam, stiffness_N_per_mm=p.grip_stiffness_N_per_mm, ramp_mm=p.grip_ramp_mm,
+                            hub_displacement=lambda t: np.zeros(3), exclude=bm.vertex_tags.find(HUB))
+        grip.hold(t0)
     system = DeviceSystem(beam, wire_tags=bm.wire_tags, vertex_tags=bm.vertex_tags, wire_radius_mm=dep.r_wire,
                           catheter=cath, laws=laws, hub_path=lambda t: np.zeros(3),
                           catheter_path=lambda t: (p.catheter_radius_mm, tip(t)),
                           max_penetration_mm=p.max_penetration_wire_radii * dep.r_wire, wall_activation=False,
-                          solver_options=dep._solver_options(beam), predictor=predictor)
+                          solver_options=dep._solver_options(beam), predictor=predictor, grip=grip)
     rows, cuts, pen, stuck = [], 0, 0.0, None
     nnz = []  # Jacobian entries (all ranks) every 10 accepted steps
     tic = time.perf_counter()
@@ -146,7 +159,7 @@ def release(dep: Deployment, crimped: Path, meta: dict, name: str, *, budget_s: 
     travel = rows[-1]["tip_travel_mm"] if rows else 0.0
     its = system.newton_iterations
     out = {
-        "predictor": predictor, "mu": mu, "stop": stop, "wall_time_s": wall, "steps": len(rows), "cuts": cuts,
+        "predictor": predictor, "mu": mu, "grip": use_grip, "stop": stop, "wall_time_s": wall, "steps": len(rows), "cuts": cuts,
         "newton_iterations": its, "tip_travel_mm": travel, "retraction_mm": tip0 - 1.0,
         "tip_travel_mm_per_wall_s": travel / wall if wall > 0 else 0.0,
         "projected_retraction_wall_time_s": (tip0 - 1.0) / (travel / wall) if travel > 0 else None,
@@ -170,12 +183,20 @@ def main() -> None:
                     help="proximal pole zone of the braid (default: the deployment's, 25 degrees)")
     ap.add_argument("--beta-s", type=float, default=None,
                     help="stiffness-proportional damping of the release (default: the deployment's rayleigh_beta_s)")
+    ap.add_argument("--contact-smoothing", type=float, default=None,
+                    help="C1 penalty onset in wire radii (default: the deployment's)")
+    ap.add_argument("--catheter-penalty-scale", type=float, default=None,
+                    help="factor on the default wire-catheter penalty (default: the deployment's)")
+    ap.add_argument("--line-search", default=None, help="SNES line search (default: the deployment's, basic)")
     ap.add_argument("--configs", nargs="*", default=list(CONFIGS), choices=list(CONFIGS))
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "release.json")
     args = ap.parse_args()
     comm = MPI.COMM_WORLD
     configure(rank=comm.rank)  # progress of the stages on stderr
-    params = preset("quick", wires_per_layer=args.wires_per_layer, proximal_zone_half_angle_deg=args.proximal_zone_deg)
+    over = {"wires_per_layer": args.wires_per_layer, "proximal_zone_half_angle_deg": args.proximal_zone_deg,
+            "contact_smoothing_wire_radii": args.contact_smoothing, "newton_line_search": args.line_search,
+            "catheter_penalty_scale": args.catheter_penalty_scale}
+    params = preset("quick", **{k: v for k, v in over.items() if v is not None})
     dep = Deployment(params, comm=comm)
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(comm.bcast(tmp if comm.rank == 0 else None, root=0))
@@ -195,7 +216,9 @@ def main() -> None:
         "benchmark": "bench_release", "commit": git_commit(), "ranks": comm.size, "machine": platform.processor(),
         "wires_per_layer": args.wires_per_layer, "proximal_zone_half_angle_deg": params.proximal_zone_half_angle_deg, "n_wires": 2 * args.wires_per_layer,
         "catheter_radius_mm": params.catheter_radius_mm, "tip_speed_mm_per_s": TIP_SPEED_MM_PER_S,
-        "budget_s": args.budget_s,
+        "budget_s": args.budget_s, "contact_smoothing_wire_radii": params.contact_smoothing_wire_radii,
+        "newton_line_search": params.newton_line_search, "catheter_penalty_scale": params.catheter_penalty_scale, "grip_stiffness_N_per_mm": params.grip_stiffness_N_per_mm,
+        "grip_ramp_mm": params.grip_ramp_mm,
         "release_beta_s": params.rayleigh_beta_s if args.beta_s is None else args.beta_s,
         "crimp": {"wall_time_s": crimp_s, "steps": rec["steps"], "cuts": rec["cuts"],
                   "newton_iterations": rec["newton_iterations"], "length_mm": meta["crimp_length_mm"],

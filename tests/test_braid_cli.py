@@ -65,16 +65,6 @@ def test_without_over_under_the_json_reports_interpenetration(tmp_path, capfd):
     assert s["parameters"]["over_under"] is False
 
 
-def test_deploy_writes_the_undeployed_braid_and_says_the_deployment_is_missing(tmp_path):
-    r = _run("deploy", "--preset", "quick", "--out", str(tmp_path), "--json")
-    assert r.returncode == 0, r.stderr
-    s = json.loads(r.stdout)
-    assert s["deployment"] == "not implemented in this version"
-    assert s["braid"]["n_wires"] == 24 and s["braid"]["n_interpenetrating_crossings"] == 0
-    assert "not implemented" in r.stderr
-    assert (tmp_path / "braid.xdmf").exists() and (tmp_path / "braid.png").exists()
-
-
 @pytest.mark.mpi
 def test_braid_command_in_process_on_comm_world(comm, shared_tmp, capfd):
     """The same command on every rank of COMM_WORLD (run under mpiexec -n 2 by tools/test)."""

@@ -28,35 +28,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--wires-per-layer", type=int, default=None, metavar="N", help="override the preset's wire count")
     p.add_argument("--preset", choices=PRESETS, default="quick", help="resolution preset (default quick)")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="overrides",
+                   help="change one deployment parameter of the preset (DeploymentParameters field, e.g. "
+                        "axial_step_mm=0.05); repeatable")
     add_out_option(p)
     p.set_defaults(handler=run)
     return p
 
 
-#: Wires per layer of the undeployed braid each preset writes while the deployment is missing.
-PRESET_WIRES_PER_LAYER = {"quick": 12, "standard": 36, "full": 72}
-
-
 def run(args: argparse.Namespace, *, out, comm) -> dict:
-    """Run the deployment."""
-    try:
-        from contour_fenicsx.deploy import run_from_cli
-    except ImportError:
-        return _undeployed_braid_only(args, out=out, comm=comm)
+    """Run the deployment (:func:`contour_fenicsx.deploy.run.run_from_cli`)."""
+    from contour_fenicsx.deploy import run_from_cli
+
     return run_from_cli(args, out=out, comm=comm)
-
-
-def _undeployed_braid_only(args: argparse.Namespace, *, out, comm) -> dict:
-    """Interim: write the preset's undeployed braid and say that the deployment is missing."""
-    from contour_fenicsx.cli.braid import build_and_write
-    from contour_fenicsx.log import get_logger
-    from contour_fenicsx.meshes.braid import BraidParameters
-
-    n = args.wires_per_layer or PRESET_WIRES_PER_LAYER[args.preset]
-    params = BraidParameters(wires_per_layer=n)
-    get_logger("deploy").warning(
-        "deploy: the staged deployment (crimp, approach, blooming, pole release) is not implemented in this "
-        "version; writing the undeployed %d x %d braid of preset %r into %s instead", params.layers, n,
-        args.preset, out.path)
-    braid = build_and_write(params, out=out, comm=comm)
-    return {"deployment": "not implemented in this version", "preset": args.preset, "braid": braid}

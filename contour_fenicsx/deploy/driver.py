@@ -1,25 +1,37 @@
-"""Running the stages of the release; in this version stage 0, the crimp.
+"""The staged release: crimp, settle, approach, constrained blooming, pole release.
 
 :class:`Deployment` builds the device (beams on the merged-hub braid), the
-catheter and the contact laws from :class:`~contour_fenicsx.deploy.protocol.DeploymentParameters`,
-runs a stage with adaptive steps (:class:`~contour_fenicsx.solvers.AdaptiveStepper`
+catheter, the wall and the contact laws from
+:class:`~contour_fenicsx.deploy.protocol.DeploymentParameters`, runs each
+stage with adaptive steps (:class:`~contour_fenicsx.solvers.AdaptiveStepper`
 over a :class:`~contour_fenicsx.deploy.system.DeviceSystem`), records the
-history row of every accepted step and the figures of the stage
-(:class:`StageRecord`), and passes both to an optional output sink.
+history row of every accepted step and the figures of each stage
+(:class:`StageRecord`), writes a checkpoint after each stage and resumes from
+the last one. Output files are written by a sink (see
+:mod:`contour_fenicsx.io.deploy_output`); this module writes only the
+checkpoints and the crimped-state file.
 
-Stage 0 (:meth:`Deployment.crimp`) runs in the braid's own frame (axis
-``+y``, hub at the proximal pole) and writes the crimped-state file, which
-loads onto the braid after any rigid placement
-(:func:`~contour_fenicsx.deploy.state.load_beam_state`). The stages after it
-(settle, approach, blooming, pole release) are not here yet: the implicit
-release after the crimp is measured in docs/deploy.md.
+Geometry: stage 0 (:meth:`Deployment.crimp`) runs in the braid's own frame
+(axis ``+y``, hub at the proximal pole); :meth:`Deployment.place` then puts
+the crimped state rigidly on the neck axis of the anatomy with the catheter
+tip ``APPROACH_MM`` proximal of its release position (positions and triads
+rotate, strains do not: :func:`~contour_fenicsx.deploy.state.load_beam_state`).
+
+Release (eq. 15, a time-dependent Dirichlet condition on a shrinking
+boundary ``Gamma_D(t)``): the hub follows the pusher's prescribed path until
+the pole release, and the crimped part still inside the catheter is held at
+its crimped place by the catheter's grip
+(:class:`~contour_fenicsx.deploy.grip.CatheterGrip`), which lets each vertex
+go as the retracting tip passes it.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
+import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -28,18 +40,29 @@ from mpi4py import MPI
 
 from contour_fenicsx.beam.model import BeamModel, NewmarkParameters, RayleighDamping
 from contour_fenicsx.beam.sections import BeamSection
-from contour_fenicsx.contact import WIRE_CATHETER, WIRE_WALL, WIRE_WIRE, CatheterLumen, default_laws
+from contour_fenicsx.contact import (WIRE_CATHETER, WIRE_WALL, WIRE_WIRE, CatheterLumen, ContactOptions,
+                                     default_laws)
+from contour_fenicsx.contact.laws import friction_case
 from contour_fenicsx.deploy.crimp import CrimpTarget, drive_onto_crimped_shape
+from contour_fenicsx.deploy.grip import CatheterGrip
 from contour_fenicsx.deploy.protocol import DeploymentParameters
-from contour_fenicsx.deploy.state import save_beam_state
+from contour_fenicsx.deploy.state import (load_beam_state, load_stage_checkpoint, read_stage_meta, save_beam_state,
+                                          save_stage_checkpoint)
 from contour_fenicsx.deploy.system import DeviceSystem
-from contour_fenicsx.errors import ConvergenceError
+from contour_fenicsx.errors import ConvergenceError, InputError
 from contour_fenicsx.log import get_logger
-from contour_fenicsx.meshes.braid import BraidParameters, build_braid_mesh
+from contour_fenicsx.meshes.braid import BraidParameters, RigidTransform, build_braid_mesh
 from contour_fenicsx.solvers import AdaptiveStepper, StepperOptions
+from contour_fenicsx.tags import HUB
 
+#: The stages, in order.
+STAGES = ("crimp", "settle", "approach", "blooming", "release")
+#: Distance (mm) the catheter and the crimped device travel in the approach stage.
+APPROACH_MM = 1.0
 #: Clearance (mm) of the catheter tip in front of the crimped device's distal fold.
 TIP_CLEARANCE_MM = 0.15
+#: Distance (mm) the catheter tip ends behind the hub's final position after the blooming.
+TIP_BEHIND_HUB_MM = 1.0
 
 
 @dataclass
@@ -53,34 +76,126 @@ class StageRecord:
     cuts: int = 0
     newton_iterations: int = 0
     wall_time_s: float = 0.0
+    forced_steps: int = 0
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
 
 
+@dataclass
+class Schedule:
+    """Prescribed motions of the release in the anatomy frame (set when the crimped state is placed).
+
+    Attributes:
+        axis: Unit neck normal (into the sac): the catheter axis.
+        tip_start_mm: Catheter tip, axial coordinate from the catheter's axis point, at placement.
+        approach_mm: Travel of catheter and device in the approach stage.
+        blooming_hub_mm: Hub travel along the axis during the blooming (the pusher).
+        blooming_tip_mm: Tip travel during the blooming (negative: retraction).
+        t: Stage name -> (t_start, t_end) of the stages scheduled so far.
+    """
+
+    axis: np.ndarray
+    tip_start_mm: float
+    approach_mm: float
+    blooming_hub_mm: float
+    blooming_tip_mm: float
+    t: dict = field(default_factory=dict)
+
+    def _s(self, stage: str, t: float) -> float:
+        t0, t1 = self.t[stage]
+        return min(max((t - t0) / (t1 - t0), 0.0), 1.0)
+
+    def hub_displacement(self, t: float) -> np.ndarray:
+        """Hub displacement since placement at time ``t`` (mm)."""
+        d = 0.0
+        if "approach" in self.t:
+            d += self.approach_mm * self._s("approach", t)
+        if "blooming" in self.t:
+            d += self.blooming_hub_mm * self._s("blooming", t)
+        return d * self.axis
+
+    def tip(self, t: float) -> float:
+        """Catheter tip position (axial coordinate) at time ``t``."""
+        z = self.tip_start_mm
+        if "approach" in self.t:
+            z += self.approach_mm * self._s("approach", t)
+        if "blooming" in self.t:
+            z += self.blooming_tip_mm * self._s("blooming", t)
+        return z
+
+    def as_dict(self) -> dict:
+        return {"axis": self.axis.tolist(), "tip_start_mm": self.tip_start_mm, "approach_mm": self.approach_mm,
+                "blooming_hub_mm": self.blooming_hub_mm, "blooming_tip_mm": self.blooming_tip_mm,
+                "t": {k: list(v) for k, v in self.t.items()}}
+
+
 class Deployment:
-    """The stages of one deployment of the braid (this version: stage 0, :meth:`crimp`).
+    """One deployment of the braid into an anatomy.
 
     Args:
         params: Deployment parameters (a preset, possibly changed).
+        anatomy: The anatomy (:class:`~contour_fenicsx.anatomy.Anatomy`, with a
+            neck); ``None`` for a deployment that only crimps (:meth:`crimp`).
         comm: Communicator.
-        sink: Receives ``step(stage, row)`` after every accepted step and
-            ``stage_done(record)`` at the end of a stage (output writers); optional.
+        checkpoint_dir: Folder of the stage checkpoints (``None``: none written).
+        crimped_state: A crimped-state file to import instead of running stage 0.
+        sink: Receives ``step(stage, row)`` after every accepted step,
+            ``snapshot(stage, t, deployment)`` every ``output_every`` steps and
+            at the end of each stage, and ``stage_done(record)`` (output
+            writers); optional.
     """
 
-    def __init__(self, params: DeploymentParameters, *, comm, sink=None) -> None:
+    def __init__(self, params: DeploymentParameters, anatomy=None, *, comm, checkpoint_dir: Path | None = None,
+                 crimped_state: Path | None = None, sink=None) -> None:
+        if anatomy is not None and anatomy.neck is None:
+            raise InputError("the deployment needs an anatomy with a neck (neck plane and rim); import the surface "
+                             "with `contour-fenicsx anatomy --neck-point ... --neck-normal ...`")
         self.p = params
+        self.anatomy = anatomy
         self.comm = comm
+        self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
+        self.crimped_state = None if crimped_state is None else Path(crimped_state)
         self.sink = sink
         self.log = get_logger("deploy")
         self.braid_params = BraidParameters(wires_per_layer=params.wires_per_layer,
                                             max_element_length_mm=params.max_element_length_mm,
                                             proximal_zone_half_angle_deg=params.proximal_zone_half_angle_deg)
         self.r_wire = 0.5 * self.braid_params.wire_diameter_mm
+        self.case = friction_case(params.friction)
         self.records: list[StageRecord] = []
         self.history: list[dict] = []
         self.t = 0.0
         self.system: DeviceSystem | None = None
+        self.wall = None
+        self.schedule: Schedule | None = None
+        #: Where the pusher lets the hub go (the monitored pole's reference, see :meth:`place`).
+        self.hub_release_point: np.ndarray | None = None
+        self.tic = time.perf_counter()
+        self.size_warning: str | None = None
+        if anatomy is not None:
+            self.check_sizes()
+
+    # ------------------------------------------------------------------ checks
+    def check_sizes(self) -> None:
+        """Refuse a release height outside the sac; warn when the device is far too large or small for it."""
+        neck = self.anatomy.neck
+        n = np.asarray(neck.normal, float)
+        depth = float((np.asarray(neck.dome_point, float) - np.asarray(neck.center, float)) @ n)
+        h = self.p.release_height_mm
+        if not (0.0 <= h < depth - 0.5):
+            raise InputError(f"release height {h:g} mm is outside the sac: it must lie between the neck plane (0) and "
+                             f"0.5 mm below the dome ({depth - 0.5:.2f} mm along the neck normal); change "
+                             f"--release-height")
+        vol = self.anatomy.summary().get("sac_volume_mm3") or 0.0
+        d_eq = (6.0 * vol / math.pi) ** (1.0 / 3.0) if vol > 0 else float("nan")
+        D = self.braid_params.device_diameter_mm
+        self.size_warning = None
+        if math.isfinite(d_eq) and not (0.6 * d_eq <= D <= 1.6 * d_eq):
+            self.size_warning = (f"device diameter {D:g} mm vs sac equivalent diameter {d_eq:.2f} mm "
+                                 f"(volume {vol:.1f} mm^3): the device is far too "
+                                 f"{'large' if D > d_eq else 'small'} for this sac")
+            self.log.warning("deploy: %s", self.size_warning)
 
     # ------------------------------------------------------------------ building
     def _beam(self, bm) -> BeamModel:
@@ -105,9 +220,14 @@ class Deployment:
             laws.set(k, dataclasses.replace(laws[k], smoothing_mm=g0))
         return laws
 
+    def _contact_options(self) -> ContactOptions:
+        return ContactOptions(exclusion_ramp_mm=self.p.pole_contact_ramp_mm)
+
     def _solver_options(self, beam):
         o = DeviceSystem.options_for(beam)
-        return dataclasses.replace(o, atol=self.p.newton_atol_N, rtol=self.p.newton_rtol)
+        return dataclasses.replace(o, atol=self.p.newton_atol_N, rtol=self.p.newton_rtol,
+                                   line_search=self.p.newton_line_search,
+                                   stagnation_atol=self.p.newton_stagnation_atol_N, break_cycles=True)
 
     # ------------------------------------------------------------------ stepping
     def _run_stage(self, name: str, t1: float, dt_max: float, *, dt_initial: float | None = None,
@@ -119,7 +239,9 @@ class Deployment:
         span = t1 - self.t
         dt_max = min(dt_max, span)
         opts = StepperOptions(dt_initial=min(dt_initial or dt_max, dt_max), dt_min=min(self.p.dt_min_s, dt_max),
-                              dt_max=dt_max, grow=1.5, shrink=0.5, easy_iterations=6)
+                              dt_max=dt_max, grow=1.5, shrink=0.5, easy_iterations=6,
+                              accept_residual=self.p.forced_step_residual_N,
+                              accept_below_dt=min(self.p.forced_step_below_s, dt_max))
         tic = time.perf_counter()
         n0 = system.newton_iterations
         last_log = [time.perf_counter()]
@@ -127,26 +249,32 @@ class Deployment:
         def on_step(r):
             info = system.info(r)
             row = self._history_row(name, info)
+            row["forced"] = int(r.forced)
             self.history.append(row)
             rec.steps += 1
             rec.cuts += r.cuts
+            rec.forced_steps += int(r.forced)
             if self.sink is not None:
                 self.sink.step(name, row)
+                if rec.steps % self.p.output_every == 0:
+                    self.sink.snapshot(name, r.t, self)
             now = time.perf_counter()
             if now - last_log[0] > 10.0:
                 last_log[0] = now
-                self.log.info("deploy %s: t=%.4g/%.4g, %d steps, dt=%.2e, %d Newton its, A_contact=%.3g mm^2, "
-                              "penetration %.2e mm", name, r.t, t1, rec.steps, r.dt, r.iterations,
-                              row["A_contact_mm2"], row["max_penetration_mm"])
+                self.log.info("deploy %s: t=%.4g/%.4g s, %d steps, dt=%.2e, %d Newton its, u_tip=%.3f mm, "
+                              "A_contact=%.3g mm^2, penetration %.2e mm", name, r.t, t1, rec.steps, r.dt,
+                              r.iterations, row["u_tip_mm"], row["A_contact_mm2"], row["max_penetration_mm"])
 
         stepper = AdaptiveStepper(system, opts, label=f"deploy {name}", on_step=on_step)
         try:
             stepper.run(self.t, t1)
         except ConvergenceError as exc:
+            last = (f"the checkpoint of the last finished stage in {self.checkpoint_dir}"
+                    if self.checkpoint_dir is not None else "not kept (no checkpoint folder)")
             raise ConvergenceError(
-                f"deployment stage {name!r} diverged at t={system.beam.t:.6g} s: {exc}. Try more device damping "
-                f"(rayleigh_alpha_per_s), a larger contact smoothing (contact_smoothing_wire_radii) or a smaller "
-                f"dt_min_s", diagnostics=exc.diagnostics) from exc
+                f"deployment stage {name!r} diverged at t={system.beam.t:.6g} s: {exc}. The last good state is "
+                f"{last}. Try more device damping (rayleigh_alpha_per_s), a larger contact smoothing "
+                f"(contact_smoothing_wire_radii) or a smaller dt_min_s", diagnostics=exc.diagnostics) from exc
         self.t = t1
         rec.t_end = t1
         rec.newton_iterations += system.newton_iterations - n0
@@ -160,11 +288,18 @@ class Deployment:
         self.log.info("deploy %s done: %d steps (%d cuts), %d Newton its, %.1f s", rec.name, rec.steps, rec.cuts,
                       rec.newton_iterations, rec.wall_time_s)
         if self.sink is not None:
+            if self.wall is not None:
+                self.sink.snapshot(rec.name, self.t, self)
             self.sink.stage_done(rec)
 
     def _history_row(self, stage: str, info) -> dict:
-        return {"time_s": info.t, "stage": stage, "A_contact_mm2": info.contact_area_mm2,
-                "hub_position_mm": [float(v) for v in info.hub_position],
+        hub = info.hub_position
+        ref = self.hub_release_point
+        u_tip = float(np.linalg.norm(hub - ref)) if ref is not None else 0.0
+        u_ax = float((hub - ref) @ self.schedule.axis) if ref is not None else 0.0
+        return {"time_s": info.t, "stage": stage, "A_contact_mm2": info.contact_area_mm2, "u_tip_mm": u_tip,
+                "u_tip_axial_mm": u_ax,
+                "hub_position_mm": [float(v) for v in hub],
                 "active_pairs": info.active_pairs, "kinetic_energy_mJ": info.kinetic_energy_mJ,
                 "max_penetration_mm": info.max_penetration_mm, "newton_iterations": info.iterations,
                 "dt_s": info.dt, "residual_N": info.residual_N, "wall_contact_force_N": info.wall_contact_force_N,
@@ -205,7 +340,7 @@ class Deployment:
                               catheter=cath, laws=self._laws(), hub_path=lambda t: np.zeros(3),
                               catheter_path=lambda t: (p.catheter_radius_mm, tip),
                               max_penetration_mm=p.max_penetration_wire_radii * self.r_wire,
-                              solver_options=self._solver_options(beam))
+                              solver_options=self._solver_options(beam), contact_options=self._contact_options())
         self.system = system
         self.t = T
         self._run_stage("crimp", T + p.crimp_settle_time_s, p.crimp_settle_time_s / 10,
@@ -223,3 +358,211 @@ class Deployment:
         system.destroy()
         self.system = None
         return meta
+
+    def place(self, crimped: Path) -> None:
+        """Build the placed device, the wall and the coupled system from a crimped-state file.
+
+        The crimped device is put on the neck axis (the neck normal, into the
+        sac) with the catheter tip ``APPROACH_MM`` proximal of the release
+        position ``neck centre + h n``; the schedule of the stages after it
+        follows: the approach moves catheter and device ``APPROACH_MM`` along
+        the axis, the blooming retracts the tip to ``TIP_BEHIND_HUB_MM``
+        behind the hub's final position (``neck centre +
+        hub_final_offset_mm n``) while the pusher drives the hub there.
+
+        The monitored pole ``u_tip`` is the hub (the proximal pole, released
+        last): its distance from that final pusher position, which falls to
+        zero over the blooming and after the pole release measures how far
+        the device moves once free (``u_tip_axial_mm``: the signed component
+        along the neck normal, positive into the sac).
+        """
+        from contour_fenicsx.anatomy import wall_mesh
+        from contour_fenicsx.wall.model import WallModel
+
+        p = self.p
+        meta = self._peek_meta(crimped)
+        bm = build_braid_mesh(self.braid_params, comm=self.comm, merge_hub=True, with_diagnostics=False)
+        hub_b = np.asarray(meta["hub"], float)
+        d_b = np.asarray(meta["axis"], float)
+        neck = self.anatomy.neck
+        n = np.asarray(neck.normal, float)
+        n = n / np.linalg.norm(n)
+        c = np.asarray(neck.center, float)
+        rot = RigidTransform.aligning(d_b, n).rotation
+        L = float(meta["crimp_length_mm"])
+        tip_release = c + p.release_height_mm * n
+        tip_start = tip_release - APPROACH_MM * n
+        hub_start = tip_start - (L + TIP_CLEARANCE_MM) * n
+        bm.transform(RigidTransform(rot, hub_start - rot @ hub_b))
+        beam = self._beam(bm)
+        load_beam_state(crimped, beam, rotation=rot)
+        self.crimp_length_mm = L
+        wm = wall_mesh(self.anatomy, self.comm)
+        wall = WallModel(wm.mesh, wm.cell_tags, wm.facet_tags)
+        wall.start_dynamics()
+        self.wall = wall
+        axis_point = hub_start - 1.0 * n
+        tip0 = float((tip_start - axis_point) @ n)
+        hub_final = c + p.hub_final_offset_mm * n
+        hub_after_approach = hub_start + APPROACH_MM * n
+        tip_final = float((hub_final - axis_point) @ n) - TIP_BEHIND_HUB_MM
+        self.schedule = Schedule(axis=n, tip_start_mm=tip0, approach_mm=APPROACH_MM,
+                                 blooming_hub_mm=float((hub_final - hub_after_approach) @ n),
+                                 blooming_tip_mm=tip_final - (tip0 + APPROACH_MM))
+        self.hub_release_point = hub_final
+        sched = self.schedule
+        cath = CatheterLumen(axis_point, n, p.catheter_radius_mm, tip0, wall_thickness_mm=p.catheter_wall_mm)
+        t0 = float(meta.get("t", p.crimp_time_s))
+        grip = CatheterGrip(beam, stiffness_N_per_mm=p.grip_stiffness_N_per_mm, ramp_mm=p.grip_ramp_mm,
+                            hub_displacement=sched.hub_displacement, exclude=bm.vertex_tags.find(HUB))
+        grip.hold(t0)
+        system = DeviceSystem(beam, wire_tags=bm.wire_tags, vertex_tags=bm.vertex_tags, wire_radius_mm=self.r_wire,
+                              catheter=cath, laws=self._laws(), wall=wall, hub_path=sched.hub_displacement,
+                              catheter_path=lambda t: (p.catheter_radius_mm, sched.tip(t)),
+                              max_penetration_mm=p.max_penetration_wire_radii * self.r_wire,
+                              solver_options=self._solver_options(beam), grip=grip,
+                              contact_options=self._contact_options(),
+                              max_translation_update_mm=p.max_translation_update_wire_radii * self.r_wire)
+        self.system = system
+        self.braid = bm
+        self.t = t0
+        beam.t = t0
+        wall.time = t0
+        for r in meta.get("records", []):
+            if not any(x.name == r["name"] for x in self.records):
+                self.records.append(StageRecord(**r))
+
+    def _peek_meta(self, path: Path) -> dict:
+        """The crimped-state file's metadata (rank 0 reads, all get it); checks braid and catheter."""
+        p = self.p
+        if self.comm.rank == 0:
+            try:
+                with np.load(path, allow_pickle=False) as data:
+                    meta = json.loads(bytes(data["meta"]).decode())
+            except Exception as exc:  # noqa: BLE001  (any unreadable file is the same input error)
+                meta = {"error": f"crimped state {path} cannot be read ({exc}); crimp again (delete it)"}
+        else:
+            meta = None
+        meta = self.comm.bcast(meta, root=0)
+        if "error" in meta:
+            raise InputError(meta["error"])
+        if meta.get("braid") != self.braid_params.as_dict():
+            raise InputError(f"crimped state {path} belongs to another braid (wires, resolution); crimp again or "
+                             "choose the matching --preset/--wires-per-layer")
+        if abs(float(meta.get("catheter_radius_mm", p.catheter_radius_mm)) - p.catheter_radius_mm) > 1e-9:
+            raise InputError(f"crimped state {path} was crimped into a {meta['catheter_radius_mm']} mm lumen, this run "
+                             f"uses {p.catheter_radius_mm} mm; crimp again or use the matching preset")
+        return meta
+
+    def settle(self) -> None:
+        """Stage 1: the imported state settles in the catheter while the wall comes to rest."""
+        s = self.schedule
+        t1 = self.t + self.p.settle_time_s
+        s.t["settle"] = (self.t, t1)
+        self._run_stage("settle", t1, self.p.settle_time_s / 4)
+
+    def approach(self) -> None:
+        """Stage 2: catheter and device move along the neck axis until the tip is at the release height."""
+        s = self.schedule
+        T = self.p.approach_time_s
+        s.t["approach"] = (self.t, self.t + T)
+        self._run_stage("approach", self.t + T, self.p.axial_step_mm * 10 * T / s.approach_mm)
+
+    def blooming(self) -> None:
+        """Stage 3: sheath retraction while the hub follows the pusher's path (eq. 15)."""
+        s = self.schedule
+        T = self.p.blooming_time_s
+        s.t["blooming"] = (self.t, self.t + T)
+        travel = abs(s.blooming_hub_mm - s.blooming_tip_mm)  # tip travel relative to the device
+        self.system.use_predictor = self.p.blooming_predictor
+        self._run_stage("blooming", self.t + T, self.p.axial_step_mm * T / travel,
+                        dt_initial=0.1 * self.p.axial_step_mm * T / travel)
+
+    def release(self) -> None:
+        """Stage 4: the hub condition is removed; the case's friction; settle to equilibrium.
+
+        Runs ``release_time_s``, then more of it while the kinetic energy is
+        above ``kinetic_energy_tol_mJ``, up to ``max_release_time_s``.
+        """
+        p = self.p
+        system = self.system
+        system.release_hub()
+        system.laws.apply_case(self.case, pair_types=[WIRE_WIRE, WIRE_WALL])
+        if self.case.added_damping:
+            system.beam.set_damping(RayleighDamping(alpha_per_s=p.rayleigh_alpha_per_s * p.d1_damping_factor,
+                                                    beta_s=p.rayleigh_beta_s))
+        t_start = self.t
+        dt = p.release_time_s / 20
+        rec = StageRecord(name="release", t_start=t_start)
+        self._run_stage("release", self.t + p.release_time_s, dt, dt_initial=dt / 10, record=rec)
+        while system.kinetic_energy() > p.kinetic_energy_tol_mJ and self.t < t_start + p.max_release_time_s - 1e-12:
+            extra = min(p.release_time_s, t_start + p.max_release_time_s - self.t)
+            self._run_stage("release", self.t + extra, dt, record=rec)
+        self._finish(rec)
+
+    # ------------------------------------------------------------------ driver
+    def run(self, *, resume: bool = False) -> dict:
+        """Run (or resume) all stages; return the metrics (:func:`~contour_fenicsx.deploy.metrics.deployment_metrics`)."""
+        if self.anatomy is None:
+            raise InputError("Deployment.run needs an anatomy (only crimp() works without one)")
+        ck = self.checkpoint_dir
+        done = set()
+        if resume:
+            if ck is None:
+                raise InputError("resume needs the checkpoint folder of the earlier run")
+            done = {s for s in STAGES if read_stage_meta(ck, s) is not None}
+        crimp_file = self.crimped_state
+        if crimp_file is None:
+            crimp_file = (ck / "crimped_state.npz") if ck is not None else None
+            if crimp_file is None:
+                raise InputError("Deployment.run needs a checkpoint folder or a crimped-state file")
+            if not ("crimp" in done and crimp_file.is_file()):
+                done = set()  # nothing after a missing crimp can be trusted
+                self.crimp(crimp_file)
+                self._write_stage_meta("crimp")
+        self.place(crimp_file)
+        last = max((STAGES.index(s) for s in done if s != "crimp"), default=0)
+        if last > 0:
+            name = STAGES[last]
+            meta = read_stage_meta(ck, name)
+            self.schedule.t = {k: tuple(v) for k, v in meta["schedule"]["t"].items()}
+            if name == "release":
+                self.system.release_hub()
+                self.system.laws.apply_case(self.case, pair_types=[WIRE_WIRE, WIRE_WALL])
+            load_stage_checkpoint(ck, name, self.system, comm=self.comm)
+            self.t = float(meta["t"])
+            self.records = [StageRecord(**r) for r in meta["records"]]
+            self.history = list(meta.get("history", []))
+            beam = self.system.beam
+            beam.t = self.t
+            self.wall.time = self.t
+            self.system.prepare(self.t, float(self.history[-1]["dt_s"]) if self.history else 1e-3)
+            self.system.catheter.commit()
+            if self.sink is not None:
+                self.sink.resume(self.history)
+            self.log.info("deploy: resumed after stage %s at t=%.6g s", name, self.t)
+        for k, name in enumerate(STAGES[1:], start=1):
+            if k <= last:
+                continue
+            getattr(self, name)()
+            if ck is not None:
+                self._write_stage_meta(name, system=True)
+        from contour_fenicsx.deploy.metrics import deployment_metrics
+
+        return deployment_metrics(self)
+
+    def _write_stage_meta(self, name: str, *, system: bool = False) -> None:
+        """The checkpoint of a finished stage (collective); the metadata file goes last."""
+        if self.checkpoint_dir is None:
+            return
+        meta = {"t": self.t, "records": [r.as_dict() for r in self.records],
+                "schedule": None if self.schedule is None else self.schedule.as_dict(),
+                "history": self.history}
+        if system:
+            save_stage_checkpoint(self.checkpoint_dir, name, self.system, comm=self.comm, meta=meta)
+        else:
+            from contour_fenicsx.io.results import atomic_write_json
+
+            if self.comm.rank == 0:
+                atomic_write_json(self.checkpoint_dir / f"{name}.json", dict(meta, stage=name, ranks=self.comm.size))
+            self.comm.barrier()

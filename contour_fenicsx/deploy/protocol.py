@@ -81,6 +81,9 @@ class DeploymentParameters:
         max_release_time_s: Longest final settling before the run counts as
             not in equilibrium.
         kinetic_energy_tol_mJ: Equilibrium threshold on the kinetic energy.
+        equilibrium_residual_tol_N: Equilibrium threshold on the 2-norm of
+            the static residual of the final state
+            (:meth:`~contour_fenicsx.deploy.system.DeviceSystem.equilibrium_residual`).
         newton_rtol: Relative Newton tolerance (on the first residual of the
             step). With friction the residual of a step in the crimped state
             stagnates at 1e-4 to 1e-3 of the first one (stick/slip changes
@@ -91,6 +94,40 @@ class DeploymentParameters:
             the crimp; below it the contact residual stagnates (measured 7e-5 N
             on the 2 x 4 crimp) while the state no longer changes.
         dt_min_s: Smallest step before a stage gives up (with a diagnostic).
+        newton_line_search: SNES line search of the coupled Newton solve.
+        max_translation_update_wire_radii: Largest translation of a wire
+            vertex per Newton iteration after the crimp, in wire radii
+            (``DeviceSystem(max_translation_update_mm=...)``; 0: no cap).
+        pole_contact_ramp_mm: Length along the wires over which wire-wire
+            contact fades in next to the pole zones
+            (``ContactOptions.exclusion_ramp_mm``): with on/off contact a
+            crossing that slid out of the distal pole zone during the
+            blooming of a 2 x 4 braid brought a penetration of 0.8 wire radii
+            at once and Newton cycled at every step size.
+        blooming_predictor: Start each Newton solve of the blooming from the
+            last accepted increment scaled to the step
+            (:meth:`~contour_fenicsx.deploy.system.DeviceSystem.predict`).
+        forced_step_residual_N, forced_step_below_s: A step that Newton does
+            not converge at step sizes below ``forced_step_below_s`` is
+            accepted when its residual is at most ``forced_step_residual_N``
+            (``StepperOptions.accept_residual``): the history marks it
+            (``forced``) and ``metrics.json`` counts them. Measured: in
+            the blooming of a 2 x 4 braid the residual cycled between 2.7e-2
+            and 8.8e-2 N at every step size while a point contact 0.8 wire
+            radii deep at the junction of two centreline pieces appeared and
+            vanished between iterates (the piece pair past the junction, which
+            should take it over, gave no record; the cause is open). 0
+            switches it off.
+        newton_stagnation_atol_N: A Newton solve whose residual stagnates
+            below this value counts as converged
+            (``SolverOptions.stagnation_atol``): in the release Newton cycles
+            between two contact states of touching wires with a residual of
+            7e-4 N (2 x 4 braid) and no step size ends the cycle. 0 switches
+            it off. The history records every step's final residual.
+        grip_stiffness_N_per_mm: Stiffness of the catheter's grip on each
+            crimped vertex (:class:`~contour_fenicsx.deploy.grip.CatheterGrip`).
+        grip_ramp_mm: Length before the catheter tip over which the grip
+            fades out.
         output_every: Write the VTX series every this many accepted steps
             (and at the end of each stage).
     """
@@ -111,10 +148,10 @@ class DeploymentParameters:
     d1_damping_factor: float = 3.0
     contact_smoothing_wire_radii: float = 0.2
     wire_wire_penalty_scale: float = 0.1
-    catheter_penalty_scale: float = 0.01
+    catheter_penalty_scale: float = 0.1
     wall_penalty_scale: float = 1.0
     max_penetration_wire_radii: float = 0.5
-    axial_step_mm: float = 0.02
+    axial_step_mm: float = 0.05
     crimp_time_s: float = 1.0
     crimp_settle_time_s: float = 0.002
     settle_time_s: float = 0.02
@@ -122,10 +159,20 @@ class DeploymentParameters:
     blooming_time_s: float = 1.0
     release_time_s: float = 0.2
     max_release_time_s: float = 2.0
-    kinetic_energy_tol_mJ: float = 1e-9
+    kinetic_energy_tol_mJ: float = 1e-8
+    equilibrium_residual_tol_N: float = 5e-3
     newton_rtol: float = 1e-4
     newton_atol_N: float = 1e-5
     dt_min_s: float = 1e-7
+    newton_line_search: str = "basic"
+    blooming_predictor: bool = True
+    pole_contact_ramp_mm: float = 1.0
+    max_translation_update_wire_radii: float = 0.25
+    newton_stagnation_atol_N: float = 1e-2
+    forced_step_residual_N: float = 0.15
+    forced_step_below_s: float = 1e-3
+    grip_stiffness_N_per_mm: float = 50.0
+    grip_ramp_mm: float = 0.5
     output_every: int = 10
 
     def __post_init__(self) -> None:
@@ -137,7 +184,15 @@ class DeploymentParameters:
                     "rayleigh_alpha_per_s", "d1_damping_factor", "wire_wire_penalty_scale", "catheter_penalty_scale", "wall_penalty_scale",
                     "max_penetration_wire_radii", "axial_step_mm", "crimp_time_s", "crimp_settle_time_s",
                     "settle_time_s", "approach_time_s", "blooming_time_s", "release_time_s", "max_release_time_s",
-                    "kinetic_energy_tol_mJ", "newton_rtol", "newton_atol_N", "dt_min_s")
+                    "kinetic_energy_tol_mJ", "equilibrium_residual_tol_N", "newton_rtol", "newton_atol_N", "dt_min_s", "grip_stiffness_N_per_mm",
+                    "grip_ramp_mm", "pole_contact_ramp_mm", "forced_step_below_s")
+        if not (math.isfinite(self.max_translation_update_wire_radii) and self.max_translation_update_wire_radii >= 0):
+            raise InputError("max_translation_update_wire_radii must be >= 0 (0: no cap), got "
+                             f"{self.max_translation_update_wire_radii!r}")
+        if not (math.isfinite(self.forced_step_residual_N) and self.forced_step_residual_N >= 0):
+            raise InputError(f"forced_step_residual_N must be >= 0 (0: off), got {self.forced_step_residual_N!r}")
+        if not (math.isfinite(self.newton_stagnation_atol_N) and self.newton_stagnation_atol_N >= 0):
+            raise InputError(f"newton_stagnation_atol_N must be >= 0, got {self.newton_stagnation_atol_N!r}")
         for n in positive:
             v = getattr(self, n)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -154,6 +209,8 @@ class DeploymentParameters:
             raise InputError("max_release_time_s must be at least release_time_s")
         if self.wall_edge_length_mm is not None and not (0.05 <= self.wall_edge_length_mm <= 2.0):
             raise InputError(f"wall_edge_length_mm must lie in [0.05, 2] mm, got {self.wall_edge_length_mm}")
+        if self.newton_line_search not in ("basic", "bt", "l2", "cp"):
+            raise InputError(f"newton_line_search must be basic, bt, l2 or cp, got {self.newton_line_search!r}")
         if not (isinstance(self.output_every, int) and self.output_every >= 1):
             raise InputError("output_every must be an integer >= 1")
 

@@ -73,6 +73,13 @@ class DeviceSystem:
         wall_activation: Switch wire-wall contact on per wire point once it
             has left the catheter into the lumen (``False``: never, e.g. crimping).
         prefix: PETSc prefix of the solver.
+        grip: A :class:`~contour_fenicsx.deploy.grip.CatheterGrip` on the
+            crimped part of the device, or ``None`` (a Newton contribution;
+            its held positions follow the time at every :meth:`prepare`).
+        max_translation_update_mm: If > 0, a Newton update that moves some
+            wire vertex farther than this is scaled down (all unknowns
+            alike): iterates cannot jump across the contact states of
+            touching wires (0: off).
         predictor: Start Newton from the last accepted increment scaled to
             the step (see :meth:`predict`). Off by default: in the crimp of a
             2 x 4 braid (catheter radius 1.5 mm) Newton started from the
@@ -86,8 +93,12 @@ class DeviceSystem:
                  laws: ContactLaws, wall=None, hub_path: Path3, catheter_path: Callable[[float], tuple],
                  max_penetration_mm: float, solver_options: SolverOptions | None = None,
                  contact_options: ContactOptions | None = None, wall_activation: bool = True,
-                 prefix: str = "deploy_", predictor: bool = False) -> None:
+                 prefix: str = "deploy_", predictor: bool = False, grip=None,
+                 max_translation_update_mm: float = 0.0) -> None:
         self.beam = beam
+        self.grip = grip
+        self.max_translation_update_mm = float(max_translation_update_mm)
+        self._trans_local = None
         self.use_predictor = bool(predictor)
         self._last_increment = None
         self.wall = wall
@@ -152,7 +163,7 @@ class DeviceSystem:
         beam = self.beam
         Fb, Jb = beam.forms(beam.mode)
         opts = self._solver_options or self.default_solver_options()
-        contributions = [self.contact]
+        contributions = [self.contact] + ([self.grip] if self.grip is not None else [])
         if self.wall is None:
             F, u, J, bcs = [Fb], [beam.w], [[Jb]], list(beam.bcs)
         else:
@@ -162,8 +173,22 @@ class DeviceSystem:
             J = [[Jb, None], [None, w.jacobian_form(dynamic=True)]]
             bcs = list(beam.bcs) + list(w.bcs)
             contributions += w.contributions()
+        limiter = self._limit_update if self.max_translation_update_mm > 0 else None
         return NonlinearSolver(F, u, J=J, bcs=bcs, contributions=contributions, options=opts,
-                               prefix=f"{self.prefix}{id(self)}_")
+                               prefix=f"{self.prefix}{id(self)}_", update_limiter=limiter)
+
+    def _limit_update(self, y) -> float:
+        """Scale factor keeping every wire vertex's translation per Newton iteration below the cap (collective)."""
+        if self._trans_local is None:
+            lo = y.getOwnershipRange()[0]
+            k = next(i for i, ui in enumerate(self.solver.u) if ui is self.beam.w)
+            own = self.beam.owned_vertices
+            gd = self.solver.layout.global_index[k][self.beam.translation_dofs()[:own]]
+            self._trans_local = (gd - lo).astype(np.int64)
+        a = y.getArray(readonly=True)
+        d = np.linalg.norm(a[self._trans_local], axis=1) if len(self._trans_local) else np.zeros(0)
+        m = self.comm.allreduce(float(d.max(initial=0.0)), op=MPI.MAX)
+        return 1.0 if m <= self.max_translation_update_mm else self.max_translation_update_mm / m
 
     def release_hub(self) -> None:
         """Remove the pusher's condition on the hub (final pole release); rebuilds the solver.
@@ -173,9 +198,12 @@ class DeviceSystem:
         if not self.hub_held:
             return
         snap = self.contact.snapshot()
+        if self.grip is not None:
+            self.grip.release_all()
         self.beam.clear_conditions()
         self.solver.destroy()
         self.hub_held = False
+        self._trans_local = None
         self.solver = self._make_solver()  # re-attaches the contact (new Dirichlet set)
         self.contact.restore(snap)
 
@@ -184,7 +212,8 @@ class DeviceSystem:
         """The committed state of every part."""
         return {"beam": self.beam.snapshot(), "wall": None if self.wall is None else self.wall.snapshot(),
                 "contact": self.contact.snapshot(), "wall_active": self.wall_active.copy(),
-                "increment": self._last_increment}
+                "increment": self._last_increment,
+                "grip": None if self.grip is None else self.grip.snapshot()}
 
     def restore(self, snap: dict) -> None:
         """Return to a :meth:`snapshot`."""
@@ -193,6 +222,8 @@ class DeviceSystem:
             self.wall.restore(snap["wall"])
         self.contact.restore(snap["contact"])
         self._last_increment = snap["increment"]
+        if self.grip is not None and snap.get("grip") is not None:
+            self.grip.restore(snap["grip"])
         if not np.array_equal(self.wall_active, snap["wall_active"]):
             self.wall_active[:] = snap["wall_active"]
             self._apply_wall_exclusions()
@@ -204,6 +235,9 @@ class DeviceSystem:
             self.wall.set_time_step(dt)
         radius, tip = self.catheter_path(t)
         self.catheter.set_state(radius_mm=float(radius), tip_mm=float(tip))
+        if self.grip is not None:
+            c = self.catheter
+            self.grip.set_time(t, tip_mm=float(tip), axis_point=c.axis_point, axis_direction=c.axis_direction)
 
     def predict(self, dt: float) -> None:
         """Initial guess of Newton: the last committed increment, scaled to ``dt``.
@@ -270,8 +304,7 @@ class DeviceSystem:
     def commit(self, t: float, dt: float) -> None:
         """Accept the step: histories of the beam, wall and contact; new wire-wall activations."""
         tic = time.perf_counter()
-        if self.use_predictor:
-            self._store_increment(dt)
+        self._store_increment(dt)
         self.beam.commit(t, dt)
         if self.wall is not None:
             self.wall.commit(t, dt)
@@ -337,6 +370,42 @@ class DeviceSystem:
         if self.wall is not None:
             e += self.wall.kinetic_energy()
         return e
+
+    def equilibrium_residual(self) -> float:
+        """2-norm of the *static* residual at the current state (N and N mm, collective).
+
+        Beam and wall internal forces (no inertia, no damping), minus contact
+        forces and the catheter's grip, on every dof that is not prescribed:
+        zero at a state of rest. This, not the last Newton residual of a
+        dynamic step, is what the equilibrium check of a finished deployment
+        uses.
+        """
+        beam = self.beam
+        r = beam.residual_array("static").reshape(-1, 6)
+        f = self.contact.nodal_forces()  # force on each contact node, N
+        own_b = beam.n_nodes_owned
+        gid = self.contact.body_node_ids(self.wires)
+        nd = self.wires.node_dofs
+        rb = r.reshape(-1).copy()
+        own = np.flatnonzero(nd[:, 0] < 6 * own_b)
+        np.subtract.at(rb, nd[own].ravel(), f[gid[own]].ravel())
+        if self.grip is not None and self.grip.active:
+            idx = np.flatnonzero(self.grip.weight[: beam.owned_vertices] > 0)
+            x = beam.vertex_positions()[idx]
+            spring = (self.grip.k * self.grip.weight[idx])[:, None] * (x - (self.grip.x_hold0[idx] + self.grip._offset))
+            np.add.at(rb, beam.translation_dofs()[idx].ravel(), spring.ravel())
+        mask_b = self.solver.bc_mask[0][: len(rb)]
+        total = float(np.sum(rb[~mask_b] ** 2))
+        if self.wall is not None:
+            rw = self.wall.static_residual_array()
+            body = self.walls[0]
+            gidw = self.contact.body_node_ids(body)
+            ndw = body.node_dofs
+            ownw = np.flatnonzero(ndw[:, 0] < len(rw))
+            np.subtract.at(rw, ndw[ownw].ravel(), f[gidw[ownw]].ravel())
+            mask_w = self.solver.bc_mask[1][: len(rw)]
+            total += float(np.sum(rw[~mask_w] ** 2))
+        return math.sqrt(self.comm.allreduce(total, op=MPI.SUM))
 
     def info(self, rec) -> StepInfo:
         """History values of the last committed step (collective)."""

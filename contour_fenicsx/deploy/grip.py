@@ -1,0 +1,174 @@
+"""The catheter's grip on the crimped part of the device: stiff springs to the crimped positions.
+
+Inside the microcatheter the crimped wires are packed side by side on their
+cylinders (:mod:`contour_fenicsx.meshes.braid_crimp`). Resolving that packing
+with wire-wire and wire-catheter contact at every step of the sheath
+retraction is what made the implicit release crawl (docs/deploy.md: Newton
+cycles between contact states of the nearly parallel packed wires, steps of
+about 3.5 um of tip travel). While the hub is held, the crimped part does not
+move relative to the hub, so :class:`CatheterGrip` holds it there instead:
+every wire vertex deeper inside the catheter than a release ramp is tied by a
+stiff spring to its crimped position (translated with the hub's prescribed
+displacement); contact stays on for them (switching it off for the held
+vertices and on again at the ramp made the first residual of a step jump by
+7e-2 N at any step size, 2 x 4 braid, so it is not done). Over the last
+``ramp_mm`` before the catheter tip the
+spring stiffness falls smoothly to zero (a C1 smoothstep in the distance from
+the tip), so that vertices leave the grip continuously as the tip retracts
+over them and then bloom against the catheter tip, each other and the wall
+by contact. A documented simplification: the sheath's friction on the
+crimped part, and any sliding of the crimped wires inside it, are not
+modelled.
+
+The class is a :class:`~contour_fenicsx.solvers.nonlinear.Contribution` of
+the coupled Newton system (residual ``k_i (x_i - x_i^hold)`` on the
+translation rows of held vertices, tangent ``k_i I``, all on the diagonal,
+which the finite element pattern already holds).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from contour_fenicsx.errors import InputError
+
+
+def smoothstep(s: np.ndarray) -> np.ndarray:
+    """``3 s^2 - 2 s^3`` on ``[0, 1]`` (clipped): 0 at 0, 1 at 1, zero slope at both ends."""
+    s = np.clip(s, 0.0, 1.0)
+    return s * s * (3.0 - 2.0 * s)
+
+
+class CatheterGrip:
+    """Springs holding the beam's vertices at their crimped positions until the catheter tip passes them.
+
+    Args:
+        beam: The wire model.
+        stiffness_N_per_mm: Spring stiffness of a fully held vertex.
+        ramp_mm: Length before the catheter tip over which the stiffness
+            falls to zero.
+        hub_displacement: ``t -> (3,)`` displacement of the hub since the
+            grip was set; the held positions move with it.
+        exclude: Local vertices never held (the hub, which has its own
+            condition).
+    """
+
+    pattern_version = 0
+    adds_entries = True
+
+    def __init__(self, beam, *, stiffness_N_per_mm: float, ramp_mm: float,
+                 hub_displacement: Callable[[float], np.ndarray], exclude: np.ndarray | None = None) -> None:
+        if not (np.isfinite(stiffness_N_per_mm) and stiffness_N_per_mm > 0):
+            raise InputError(f"grip stiffness must be a positive number of N/mm, got {stiffness_N_per_mm!r}")
+        if not (np.isfinite(ramp_mm) and ramp_mm > 0):
+            raise InputError(f"grip ramp must be a positive length in mm, got {ramp_mm!r}")
+        self.beam = beam
+        self.comm = beam.comm
+        self.k = float(stiffness_N_per_mm)
+        self.ramp_mm = float(ramp_mm)
+        self.hub_displacement = hub_displacement
+        n = beam.n_vertices
+        self._never = np.zeros(n, dtype=bool)
+        if exclude is not None:
+            self._never[np.asarray(exclude, dtype=np.int64)] = True
+        self.active = False
+        self.x_hold0 = np.zeros((n, 3))
+        self.u_hub0 = np.zeros(3)
+        self.weight = np.zeros(n)  # k_i / k per local vertex at the current time
+        self._offset = np.zeros(3)
+        self._dofs = None
+
+    # ------------------------------------------------------------ Contribution
+    def setup(self, solver) -> None:
+        """Global translation dofs of the owned vertices (Dirichlet dofs flagged -1)."""
+        k = next((i for i, ui in enumerate(solver.u) if ui is self.beam.w), None)
+        if k is None:
+            raise InputError("CatheterGrip: the beam's unknown is not one of the solver's unknowns")
+        own = self.beam.owned_vertices
+        ld = self.beam.translation_dofs()[:own]
+        gd = solver.layout.global_index[k][ld].astype(np.int64)
+        gd[solver.bc_mask[k][ld]] = -1
+        self._dofs = gd
+
+    def prepare(self) -> None:
+        """Nothing per iterate: the held positions depend on time only (:meth:`set_time`)."""
+
+    def _held_owned(self) -> np.ndarray:
+        own = self.beam.owned_vertices
+        return np.flatnonzero(self.weight[:own] > 0)
+
+    def add_residual(self, b: PETSc.Vec) -> None:
+        """``k_i (x_i - x_i^hold)`` on the translation rows of the held vertices."""
+        if self.active:
+            idx = self._held_owned()
+            if len(idx):
+                x = self.beam.vertex_positions()[idx]
+                r = (self.k * self.weight[idx])[:, None] * (x - (self.x_hold0[idx] + self._offset))
+                d = self._dofs[idx].ravel()
+                keep = d >= 0
+                b.setValues(d[keep].astype(PETSc.IntType), r.ravel()[keep], addv=PETSc.InsertMode.ADD_VALUES)
+        b.assemble()
+
+    def add_jacobian(self, A: PETSc.Mat) -> None:
+        """``k_i`` on the diagonal of the held vertices' translation rows."""
+        if not self.active:
+            return
+        idx = self._held_owned()
+        d = self._dofs[idx].ravel()
+        v = np.repeat(self.k * self.weight[idx], 3)
+        keep = d >= 0
+        for row, val in zip(d[keep].tolist(), v[keep].tolist()):
+            A.setValue(row, row, val, addv=PETSc.InsertMode.ADD_VALUES)
+
+    def sparsity(self):
+        """None: every entry is on the diagonal."""
+        return None
+
+    # ------------------------------------------------------------------- state
+    def hold(self, t: float) -> None:
+        """Hold every vertex (except the excluded ones) at its current position, from time ``t`` on."""
+        self.x_hold0 = self.beam.vertex_positions().copy()
+        self.u_hub0 = np.asarray(self.hub_displacement(t), dtype=float).copy()
+        self.active = True
+
+    def release_all(self) -> None:
+        """Switch the grip off (the pole release)."""
+        self.active = False
+        self.weight[:] = 0.0
+
+    def set_time(self, t: float, *, tip_mm: float, axis_point: np.ndarray, axis_direction: np.ndarray) -> None:
+        """Held positions and stiffness weights at time ``t`` for a catheter tip at ``tip_mm``.
+
+        A vertex whose held position lies ``s`` behind the tip (along the
+        axis) has weight ``smoothstep(s / ramp_mm)``. Local: every rank does
+        its own vertices.
+        """
+        if not self.active:
+            return
+        self._offset = np.asarray(self.hub_displacement(t), dtype=float) - self.u_hub0
+        z = (self.x_hold0 + self._offset - np.asarray(axis_point)) @ np.asarray(axis_direction)
+        self.weight = smoothstep((float(tip_mm) - z) / self.ramp_mm)
+        self.weight[self._never] = 0.0
+
+    def snapshot(self) -> dict:
+        """The grip's state (for stage checkpoints)."""
+        return {"active": self.active, "x_hold0": self.x_hold0.copy(), "u_hub0": self.u_hub0.copy(),
+                "weight": self.weight.copy(), "offset": self._offset.copy()}
+
+    def restore(self, snap: dict) -> None:
+        """Return to a :meth:`snapshot`."""
+        self.active = bool(snap["active"])
+        self.x_hold0 = np.array(snap["x_hold0"], dtype=float)
+        self.u_hub0 = np.array(snap["u_hub0"], dtype=float)
+        self.weight = np.array(snap["weight"], dtype=float)
+        self._offset = np.array(snap["offset"], dtype=float)
+
+    def held_count(self) -> int:
+        """Vertices with a non-zero grip, all ranks."""
+        own = self.beam.owned_vertices
+        return int(self.comm.allreduce(int(np.count_nonzero(self.weight[:own] > 0)), op=MPI.SUM))

@@ -1,0 +1,138 @@
+"""Deployment metrics (paper eqs. 16-18) of a finished :class:`~contour_fenicsx.deploy.driver.Deployment`.
+
+Contact criterion for the neck rim: a rim point (on the deformed wall
+mid-surface) counts as covered when a wire centreline segment of the device
+passes within ``r_wire + t_wall / 2 + RIM_TOLERANCE_WIRE_RADII r_wire`` of it,
+i.e. the wire surface touches the wall surface up to one wire diameter of
+clearance (:func:`contour_fenicsx.metrics.rim_contact_indicator`).
+"""
+
+from __future__ import annotations
+
+
+import numpy as np
+
+import dolfinx
+from mpi4py import MPI
+
+from contour_fenicsx.metrics import neck_coverage, rim_contact_indicator
+
+#: Clearance, in wire radii, still counted as rim contact (see the module docstring).
+RIM_TOLERANCE_WIRE_RADII = 2.0
+
+
+def _gather_rows(comm, rows: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    k = np.concatenate(comm.allgather(keys))
+    r = np.concatenate(comm.allgather(rows))
+    k, first = np.unique(k, return_index=True)
+    return k, r[first]
+
+
+def deformed_rim(wall, rim_vertices: np.ndarray) -> np.ndarray:
+    """Current positions of the rim (input vertex indices), ``(n, 3)``, on every rank."""
+    m = wall.mesh
+    nv = m.topology.index_map(0).size_local + m.topology.index_map(0).num_ghosts
+    geo = dolfinx.mesh.entities_to_geometry(m, 0, np.arange(nv, dtype=np.int32)).reshape(-1)
+    keys = np.asarray(m.geometry.input_global_indices, dtype=np.int64)[geo]
+    k, x = _gather_rows(wall.comm, wall.vertex_positions(), keys)
+    pos = np.searchsorted(k, rim_vertices)
+    if not np.all(k[np.minimum(pos, len(k) - 1)] == rim_vertices):
+        raise RuntimeError("rim vertices missing from the wall mesh")
+    return x[pos]
+
+
+def device_segments(beam) -> tuple[np.ndarray, np.ndarray]:
+    """End points of every wire segment of the current device, on every rank."""
+    m = beam.mesh
+    nc = m.topology.index_map(1).size_local
+    c2v = m.topology.connectivity(1, 0).array.reshape(-1, 2)[:nc]
+    x = beam.vertex_positions()
+    a = np.concatenate(beam.comm.allgather(x[c2v[:, 0]]))
+    b = np.concatenate(beam.comm.allgather(x[c2v[:, 1]]))
+    return a, b
+
+
+def device_extent(dep) -> dict:
+    """Where the device's wire points are relative to the neck plane and the wall (collective).
+
+    Heights are along the neck normal from the neck plane (positive into the
+    sac). A point is outside the lumen when it lies on the outer side of the
+    wall's mid-surface by more than the wire radius plus half the wall
+    thickness (a wire through the wall); points farther than 10 mm from the
+    wall count as outside.
+    """
+    system = dep.system
+    beam = system.beam
+    own = beam.owned_vertices
+    x = beam.vertex_positions()[:own]
+    neck = dep.anatomy.neck
+    n = np.asarray(neck.normal, float)
+    h = (x - np.asarray(neck.center, float)) @ n
+    wall = system.walls[0]
+    d, _, _ = system.contact.wall_distance(wall, x, max_distance_mm=10.0)
+    lumen_side = -dep.wall.outward_sign * d
+    outside = ~np.isfinite(d) | (lumen_side < -(dep.r_wire + 0.5 * wall.thickness_mm))
+    comm = dep.comm
+    n_all = comm.allreduce(int(len(x)), op=MPI.SUM)
+    return {
+        "min_height_above_neck_mm": comm.allreduce(float(h.min(initial=np.inf)), op=MPI.MIN),
+        "max_height_above_neck_mm": comm.allreduce(float(h.max(initial=-np.inf)), op=MPI.MAX),
+        "fraction_above_neck": comm.allreduce(int(np.count_nonzero(h > 0)), op=MPI.SUM) / max(n_all, 1),
+        "points_outside_lumen": comm.allreduce(int(np.count_nonzero(outside)), op=MPI.SUM),
+        "n_points": n_all,
+    }
+
+
+def deployment_metrics(dep) -> dict:
+    """Metrics of the final state plus the run's figures (collective)."""
+    system = dep.system
+    wall = dep.wall
+    rim = deformed_rim(wall, np.asarray(dep.anatomy.neck.rim_vertices, dtype=np.int64))
+    a, b = device_segments(system.beam)
+    covered = rim_contact_indicator(rim, a, b, wire_radius_mm=dep.r_wire, wall_thickness_mm=wall.parameters.thickness_mm,
+                                    tolerance_mm=RIM_TOLERANCE_WIRE_RADII * dep.r_wire)
+    cov = neck_coverage(rim, covered)
+    last = dep.history[-1] if dep.history else {}
+    residual = system.equilibrium_residual()
+    hub = system.hub_position()
+    centre = np.asarray(dep.anatomy.neck.center, float)
+    n = np.asarray(dep.anatomy.neck.normal, float)
+    st = system.contact.state().summary
+    ke = system.kinetic_energy()
+    return {
+        "eta_cov": cov["eta_cov"],
+        "g_max_mm": cov["g_max"],
+        "A_neck_eq_mm2": cov["A_neck_eq"],
+        "A_contact_eq_mm2": cov["A_contact_eq"],
+        "A_contact_final_mm2": float(sum(st["wall_contact_area_mm2"].values())) if st["wall_contact_area_mm2"] else 0.0,
+        "u_tip_final_mm": float(last.get("u_tip_mm", 0.0)),
+        "u_tip_axial_final_mm": float(last.get("u_tip_axial_mm", 0.0)),
+        "hub_height_above_neck_mm": float((hub - centre) @ n),
+        "max_penetration_mm": float(st["max_penetration_mm"]),
+        "max_penetration_history_mm": float(max((r["max_penetration_mm"] for r in dep.history), default=0.0)),
+        "max_penetration_wire_radii": float(st["max_penetration_mm"]) / dep.r_wire,
+        "kinetic_energy_final": ke,
+        "kinetic_energy_final_mJ": ke,
+        "residual_norm_final": residual,
+        "residual_norm_last_step": float(last.get("residual_N", float("nan"))),
+        "kinetic_energy_tol_mJ": dep.p.kinetic_energy_tol_mJ,
+        "residual_tol_N": dep.p.equilibrium_residual_tol_N,
+        "in_equilibrium": bool(ke <= dep.p.kinetic_energy_tol_mJ and residual <= dep.p.equilibrium_residual_tol_N),
+        "n_steps": int(sum(r.steps for r in dep.records)),
+        "forced_steps": int(sum(r.forced_steps for r in dep.records)),
+        "newton_iterations": int(sum(r.newton_iterations for r in dep.records)),
+        "wall_time_s": float(sum(r.wall_time_s for r in dep.records)),
+        "stages": {r.name: r.as_dict() for r in dep.records},
+        "device_extent": device_extent(dep),
+        "rim_points": int(len(rim)),
+        "rim_covered_points": int(np.count_nonzero(covered)),
+        "rim_contact_tolerance_mm": RIM_TOLERANCE_WIRE_RADII * dep.r_wire,
+        "active_pairs_final": {k: int(v["active_points"]) for k, v in st["pairs"].items()},
+        "size_warning": dep.size_warning,
+        "timers_s": dict(system.timers),
+        "ranks": dep.comm.size,
+        "n_wires": 2 * dep.p.wires_per_layer,
+        "preset": dep.p.preset,
+        "friction": dep.p.friction,
+        "release_height_mm": dep.p.release_height_mm,
+    }

@@ -1,0 +1,149 @@
+"""``contour-fenicsx deploy`` behind the command line: parameters, checkpoints, outputs, log.
+
+The result folder (``--out``) receives, when the run succeeds, ``metrics.json``,
+``history.csv``, the VTX series ``crimp.bp`` (stage 0, braid frame),
+``device.bp`` and ``wall.bp`` (stages 1-4, anatomy frame) and
+``parameters.json``. While the run goes on, ``deploy.log`` and the stage
+checkpoints (``checkpoints/``) are written straight into the folder, so a
+run that stops (diverged, killed) keeps its log and its last finished stage
+for ``--resume``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import time
+from pathlib import Path
+
+from contour_fenicsx.errors import InputError
+from contour_fenicsx.log import get_logger
+
+#: File in the checkpoint folder with the parameters the checkpoints were written with.
+PARAMETERS_FILE = "parameters.json"
+#: Parameters that only the pole release uses: a run resumed before the release may change them (the
+#: paper's friction study: one blooming, then the release under each friction case).
+RELEASE_ONLY = frozenset({"friction", "d1_damping_factor", "release_time_s", "max_release_time_s",
+                          "kinetic_energy_tol_mJ", "equilibrium_residual_tol_N"})
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """``["name=value", ...]`` -> ``{name: value}`` with each value converted to its field's type."""
+    from dataclasses import fields
+
+    from contour_fenicsx.deploy.protocol import DeploymentParameters
+
+    types = {f.name: f.type for f in fields(DeploymentParameters)}
+    out = {}
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or name not in types:
+            raise InputError(f"--set {item!r}: expected NAME=VALUE with NAME one of the deployment parameters "
+                             f"({', '.join(sorted(types))})")
+        t = str(types[name])
+        try:
+            if t.startswith("bool"):
+                if value.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(value)
+                out[name] = value.lower() in ("true", "1")
+            elif t.startswith("int"):
+                out[name] = int(value)
+            elif t.startswith("float"):
+                out[name] = None if value.lower() == "none" and "None" in t else float(value)
+            else:
+                out[name] = value
+        except ValueError:
+            raise InputError(f"--set {item!r}: {value!r} is not a valid {t} for {name}") from None
+    return out
+
+
+def parameters_from_args(args):
+    """The :class:`~contour_fenicsx.deploy.protocol.DeploymentParameters` of the command line."""
+    from contour_fenicsx.deploy.protocol import preset
+
+    over = parse_overrides(getattr(args, "overrides", []))
+    for k, v in (("wires_per_layer", args.wires_per_layer), ("friction", args.friction),
+                 ("release_height_mm", args.release_height)):
+        if v is not None:
+            over[k] = v
+    return preset(args.preset, **over)
+
+
+def _prepare_checkpoints(folder: Path, params, *, resume: bool, comm) -> None:
+    """Start a fresh checkpoint folder, or check that a resumed one matches the parameters (collective)."""
+    error = None
+    if comm.rank == 0:
+        saved = folder / PARAMETERS_FILE
+        if resume:
+            if not saved.is_file():
+                error = f"--resume: no checkpoints in {folder}; run without --resume to start"
+            else:
+                old = json.loads(saved.read_text())
+                new = params.as_dict()
+                diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+                release_done = (folder / "release.json").is_file()
+                if diff and (release_done or not set(diff) <= RELEASE_ONLY):
+                    error = (f"--resume: the checkpoints in {folder} were written with other parameters ("
+                             + ", ".join(f"{k}: {old.get(k)!r} there, {new.get(k)!r} now" for k in diff)
+                             + "); use the same options or start again without --resume"
+                             + (" (parameters of the pole release alone may change while the release has "
+                                "no checkpoint: delete checkpoints/release.* to rerun it)"
+                                if set(diff) <= RELEASE_ONLY else ""))
+                elif diff:
+                    saved.write_text(json.dumps(new, indent=1))
+        else:
+            if folder.exists():
+                shutil.rmtree(folder)
+            folder.mkdir(parents=True)
+            saved.write_text(json.dumps(params.as_dict(), indent=1))
+    error = comm.bcast(error, root=0)
+    if error:
+        raise InputError(error)
+
+
+def run_from_cli(args, *, out, comm) -> dict:
+    """Run the staged deployment of ``args`` into ``out`` (a :class:`~contour_fenicsx.io.ResultDir`)."""
+    from contour_fenicsx.anatomy import get_anatomy
+    from contour_fenicsx.deploy.driver import Deployment
+    from contour_fenicsx.io.deploy_output import DeploymentOutput
+
+    if out is None:
+        raise InputError("deploy needs --out DIR")
+    params = parameters_from_args(args)
+    log = get_logger("deploy")
+    handler = None
+    if comm.rank == 0:
+        handler = logging.FileHandler(out.live("deploy.log"), mode="a" if args.resume else "w")
+        handler.setFormatter(logging.Formatter("%(asctime)s %(message)s", "%Y-%m-%d %H:%M:%S"))
+        get_logger().addHandler(handler)
+    try:
+        ck = out.live("checkpoints")
+        _prepare_checkpoints(ck, params, resume=args.resume, comm=comm)
+        anatomy = get_anatomy(args.anatomy or args.case or "I", comm=comm, edge_length_mm=params.wall_edge_length_mm)
+        log.info("deploy: preset %s, %d x %d wires, friction %s, release height %.2f mm, %s, %d rank(s)%s",
+                 params.preset, 2, params.wires_per_layer, params.friction, params.release_height_mm, anatomy.name,
+                 comm.size, ", resuming" if args.resume else "")
+        sink = DeploymentOutput(out, comm=comm)
+        tic = time.perf_counter()
+        dep = Deployment(params, anatomy, comm=comm, checkpoint_dir=ck, sink=sink)
+        try:
+            metrics = dep.run(resume=args.resume)
+        finally:
+            sink.close()
+        sink.write_history()
+        metrics["anatomy"] = anatomy.name
+        metrics["resumed"] = bool(args.resume)
+        metrics["wall_time_this_run_s"] = time.perf_counter() - tic
+        out.write_json("metrics.json", metrics)
+        out.write_json("parameters.json", params.as_dict())
+        log.info("deploy: eta_cov %.3f, g_max %.3f mm, u_tip %.3f mm, max penetration %.2e mm, kinetic energy "
+                 "%.2e mJ, residual %.2e N%s", metrics["eta_cov"], metrics["g_max_mm"], metrics["u_tip_final_mm"],
+                 metrics["max_penetration_mm"], metrics["kinetic_energy_final"], metrics["residual_norm_final"],
+                 "" if metrics["in_equilibrium"] else " (NOT in equilibrium: see metrics.json)")
+        return metrics
+    finally:
+        if handler is not None:
+            get_logger().removeHandler(handler)
+            handler.close()

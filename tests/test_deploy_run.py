@@ -1,0 +1,220 @@
+"""The whole staged deployment (issue 7) of a reduced braid into a sphere-on-tube aneurysm, through the CLI.
+
+One deployment per pytest process (module fixture): 2 x 4 wires into a sphere of radius 3 mm on a tube
+of radius 1.5 mm (a terminal aneurysm: the catheter runs along the tube), release height 1 mm. Checked:
+the device ends inside the sac, at rest (kinetic energy and static residual below the thresholds that
+``metrics.json`` states), with its largest penetration below half a wire radius; the outputs exist and
+agree with each other; resuming from the blooming checkpoint reproduces the final state; the pole
+release runs under the friction cases from one blooming; under ``mpiexec -n 2`` the same checks pass
+and (``slow``) the 2-rank deployment agrees with a serial one within a tolerance.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mpi4py import MPI
+
+from contour_fenicsx.anatomy import save_anatomy
+from contour_fenicsx.meshes.anatomy import generate_sphere_on_tube
+
+SPHERE_R, TUBE_R, TUBE_L = 3.0, 1.5, 5.0
+#: The reduced deployment of the tests (the quick preset with 2 x 4 wires and these changes).
+TEST_SETTINGS = ["crimp_settle_time_s=0.0005"]
+ARGS = ["--preset", "quick", "--wires-per-layer", "4", "--release-height", "1.0"] + \
+    [a for s in TEST_SETTINGS for a in ("--set", s)]
+
+
+def _anatomy(comm, folder: Path) -> Path:
+    an = generate_sphere_on_tube(tube_radius_mm=TUBE_R, tube_length_mm=TUBE_L, sphere_radius_mm=SPHERE_R,
+                                 edge_length_mm=0.6) if comm.rank == 0 else None
+    if comm.rank == 0:
+        save_anatomy(an, folder)
+    comm.barrier()
+    return folder
+
+
+def _deploy(out: Path, anatomy: Path, *extra: str) -> dict:
+    from contour_fenicsx.cli import main
+
+    code = main(["deploy", "--anatomy", str(anatomy), *ARGS, "--out", str(out), *extra])
+    assert code == 0
+    return json.loads((out / "metrics.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def deployed(tmp_path_factory):
+    comm = MPI.COMM_WORLD
+    root = Path(comm.bcast(str(tmp_path_factory.mktemp("deploy")) if comm.rank == 0 else None, root=0))
+    anatomy = _anatomy(comm, root / "anatomy")
+    out = root / "run"
+    metrics = _deploy(out, anatomy)
+    return comm, root, anatomy, out, metrics
+
+
+@pytest.mark.mpi
+def test_the_device_ends_in_the_sac_at_rest_without_deep_penetration(deployed):
+    comm, root, anatomy, out, m = deployed
+    r_wire = 0.015
+    assert m["in_equilibrium"], m
+    assert m["kinetic_energy_final"] <= m["kinetic_energy_tol_mJ"]
+    assert m["residual_norm_final"] <= m["residual_tol_N"]
+    assert m["max_penetration_mm"] < 0.5 * r_wire
+    assert m["max_penetration_history_mm"] <= 0.5 * r_wire + 1e-12
+    # the device presses on the sac wall and covers part of the neck rim
+    assert m["A_contact_final_mm2"] > 1.0
+    assert 0.0 <= m["eta_cov"] <= 1.0 and m["g_max_mm"] <= 2 * np.pi * TUBE_R + 1e-9
+    assert m["A_neck_eq_mm2"] == pytest.approx((2 * np.pi * TUBE_R) ** 2 / (4 * np.pi), rel=0.02)
+    # the hub stays where the pusher let it go (0.3 mm proximal of the neck plane) within a fraction of a mm
+    assert abs(m["hub_height_above_neck_mm"] + 0.3) < 0.3
+    assert m["u_tip_final_mm"] < 0.3
+    # every wire point ends in the lumen, above the neck plane except the hub's cone below it
+    x = m["device_extent"]
+    assert x["points_outside_lumen"] == 0
+    assert x["min_height_above_neck_mm"] > -0.3 - 0.05
+    assert x["fraction_above_neck"] > 0.8  # the rest: the wires converging on the hub, 0.3 mm below the neck
+    assert x["max_height_above_neck_mm"] < TUBE_R + 2 * SPHERE_R  # below the dome
+    assert set(m["stages"]) == {"crimp", "settle", "approach", "blooming", "release"}
+
+
+@pytest.mark.mpi
+def test_outputs_history_and_checkpoints(deployed):
+    comm, root, anatomy, out, m = deployed
+    for name in ("metrics.json", "history.csv", "parameters.json", "deploy.log", "manifest.json"):
+        assert (out / name).is_file(), name
+    for name in ("crimp.bp", "device.bp", "wall.bp"):
+        assert (out / name).is_dir(), name
+    with open(out / "history.csv") as f:
+        rows = list(csv.DictReader(f))
+    stages = [r["stage"] for r in rows]
+    assert stages[0] == "crimp" and stages[-1] == "release"
+    assert [s for i, s in enumerate(stages) if i == 0 or s != stages[i - 1]] == \
+        ["crimp", "settle", "approach", "blooming", "release"]
+    assert len(rows) == m["n_steps"]
+    t = np.array([float(r["time_s"]) for r in rows])
+    assert np.all(np.diff(t) > 0)
+    last = rows[-1]
+    assert float(last["A_contact_mm2"]) == pytest.approx(m["A_contact_final_mm2"], rel=1e-6)
+    assert float(last["u_tip_mm"]) == pytest.approx(m["u_tip_final_mm"], rel=1e-6)
+    for col in ("kinetic_energy_mJ", "max_penetration_mm", "newton_iterations", "dt_s", "active_pairs"):
+        assert col in last
+    for s in ("crimp", "settle", "approach", "blooming", "release"):
+        assert (out / "checkpoints" / f"{s}.json").is_file()
+        assert m["stages"][s]["steps"] > 0 and m["stages"][s]["wall_time_s"] > 0
+    log = (out / "deploy.log").read_text()
+    assert "deploy release done" in log and "eta_cov" in log
+
+
+@pytest.mark.mpi
+def test_resume_from_the_blooming_checkpoint_reproduces_the_final_state(deployed):
+    comm, root, anatomy, out, m = deployed
+    again = root / "resumed"
+    if comm.rank == 0:
+        shutil.copytree(out, again)
+        for f in (again / "checkpoints").glob("release*"):
+            f.unlink()
+    comm.barrier()
+    m2 = _deploy(again, anatomy, "--resume")
+    assert m2["resumed"] is True
+    for key in ("eta_cov", "g_max_mm", "A_contact_final_mm2", "u_tip_final_mm", "max_penetration_mm",
+                "hub_height_above_neck_mm"):
+        assert m2[key] == pytest.approx(m[key], rel=1e-9, abs=1e-12), key
+    assert m2["stages"]["release"]["steps"] == m["stages"]["release"]["steps"]
+    assert m2["stages"]["blooming"] == m["stages"]["blooming"]
+
+
+def _release_again(root: Path, out: Path, anatomy: Path, name: str, friction: str) -> dict:
+    comm = MPI.COMM_WORLD
+    again = root / name
+    if comm.rank == 0:
+        shutil.copytree(out, again)
+        for f in (again / "checkpoints").glob("release*"):
+            f.unlink()
+    comm.barrier()
+    return _deploy(again, anatomy, "--resume", "--friction", friction)
+
+
+@pytest.mark.parametrize("case", ["p0"] + [pytest.param(c, marks=pytest.mark.slow)
+                                           for c in ("p1d1", "p3d1", "p5d1", "r")])
+def test_the_pole_release_runs_under_each_friction_case_from_one_blooming(deployed, case):
+    """The paper's friction study: the release alone is repeated from the blooming checkpoint."""
+    comm, root, anatomy, out, m = deployed
+    mc = _release_again(root, out, anatomy, f"friction-{case}", case)
+    assert mc["friction"] == case and mc["stages"]["blooming"] == m["stages"]["blooming"]
+    assert mc["in_equilibrium"], mc
+    assert mc["max_penetration_mm"] < 0.5 * 0.015
+    assert mc["device_extent"]["points_outside_lumen"] == 0
+
+
+def test_resume_with_other_parameters_is_refused(deployed, capsys):
+    from contour_fenicsx.cli import main
+
+    comm, root, anatomy, out, m = deployed
+    code = main(["deploy", "--anatomy", str(anatomy), *ARGS, "--release-height", "1.5", "--out", str(out),
+                 "--resume"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "other parameters" in err and "release_height_mm" in err
+    # friction alone only changes the pole release, which has a checkpoint here: refused with the way out
+    code = main(["deploy", "--anatomy", str(anatomy), *ARGS, "--friction", "p0", "--out", str(out), "--resume"])
+    assert code == 2
+    assert "delete checkpoints/release" in capsys.readouterr().err
+
+
+@pytest.mark.mpi
+@pytest.mark.slow
+@pytest.mark.skipif(MPI.COMM_WORLD.size == 1, reason="compares a 2-rank deployment with a serial one")
+def test_two_ranks_agree_with_one(deployed, tmp_path):
+    """Each rank also deploys serially (COMM_SELF, at the same time); the 2-rank results agree within a
+    tolerance (the partition changes the order of floating-point sums, and contact switches amplify it)."""
+    from contour_fenicsx.anatomy import load_anatomy
+    from contour_fenicsx.deploy.driver import Deployment
+    from contour_fenicsx.deploy.run import parameters_from_args
+    from contour_fenicsx.cli import build_parser
+
+    comm, root, anatomy, out, m = deployed
+    args = build_parser().parse_args(["deploy", "--anatomy", str(anatomy), *ARGS, "--out", str(tmp_path)])
+    params = parameters_from_args(args)
+    ck = tmp_path / "serial"
+    ck.mkdir()
+    dep = Deployment(params, load_anatomy(anatomy, comm=MPI.COMM_SELF), comm=MPI.COMM_SELF, checkpoint_dir=ck)
+    s = dep.run()
+    assert s["in_equilibrium"]
+    assert m["hub_height_above_neck_mm"] == pytest.approx(s["hub_height_above_neck_mm"], abs=0.05)
+    assert m["A_contact_final_mm2"] == pytest.approx(s["A_contact_final_mm2"], rel=0.15)
+    assert m["eta_cov"] == pytest.approx(s["eta_cov"], abs=0.15)
+    assert m["device_extent"]["max_height_above_neck_mm"] == pytest.approx(
+        s["device_extent"]["max_height_above_neck_mm"], abs=0.1)
+
+
+def test_a_release_height_outside_the_sac_is_refused_and_a_misfit_device_warned_about(comm):
+    from contour_fenicsx.deploy.driver import Deployment
+    from contour_fenicsx.deploy.protocol import preset
+    from contour_fenicsx.errors import InputError
+
+    sphere = generate_sphere_on_tube(tube_radius_mm=TUBE_R, tube_length_mm=TUBE_L, sphere_radius_mm=SPHERE_R,
+                                     edge_length_mm=0.8)
+    depth = sphere.neck.dome_point[2] - TUBE_L  # the neck normal is +z
+    for h in (-0.5, depth, depth + 2.0):
+        with pytest.raises(InputError, match="outside the sac"):
+            Deployment(preset("quick", wires_per_layer=4, release_height_mm=h), sphere, comm=comm)
+    assert Deployment(preset("quick", wires_per_layer=4), sphere, comm=comm).size_warning is None
+    small = generate_sphere_on_tube(tube_radius_mm=0.6, tube_length_mm=3.0, sphere_radius_mm=1.4, edge_length_mm=0.4)
+    dep = Deployment(preset("quick", wires_per_layer=4, release_height_mm=0.5), small, comm=comm)
+    assert dep.size_warning is not None and "too large" in dep.size_warning and "7 mm" in dep.size_warning
+
+
+def test_bad_set_options_are_refused(tmp_path, capsys):
+    from contour_fenicsx.cli import main
+
+    for bad, msg in (("axial_step_mm", "NAME=VALUE"), ("warp_factor=3", "deployment parameters"),
+                     ("axial_step_mm=fast", "not a valid"), ("axial_step_mm=-1", "positive")):
+        code = main(["deploy", "--case", "I", "--set", bad, "--out", str(tmp_path / "x")])
+        assert code == 2
+        assert msg in capsys.readouterr().err
