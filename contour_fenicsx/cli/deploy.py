@@ -28,6 +28,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--wires-per-layer", type=int, default=None, metavar="N", help="override the preset's wire count")
     p.add_argument("--preset", choices=PRESETS, default="quick", help="resolution preset (default quick)")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
+    p.add_argument("--stop-after", choices=("crimp", "settle", "approach", "blooming", "release"), default=None,
+                   help="last stage to run (the metrics describe the state after it; --resume goes on)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="overrides",
                    help="change one deployment parameter of the preset (DeploymentParameters field, e.g. "
                         "axial_step_mm=0.05); repeatable")

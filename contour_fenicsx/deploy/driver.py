@@ -478,6 +478,10 @@ class Deployment:
         self._run_stage("blooming", self.t + T, self.p.axial_step_mm * T / travel,
                         dt_initial=0.1 * self.p.axial_step_mm * T / travel)
 
+    def _release_laws(self) -> None:
+        """The pole release's contact laws: the case's friction on wire-wire and wire-wall pairs."""
+        self.system.laws.apply_case(self.case, pair_types=[WIRE_WIRE, WIRE_WALL])
+
     def release(self) -> None:
         """Stage 4: the hub condition is removed; the case's friction; settle to equilibrium.
 
@@ -487,7 +491,7 @@ class Deployment:
         p = self.p
         system = self.system
         system.release_hub()
-        system.laws.apply_case(self.case, pair_types=[WIRE_WIRE, WIRE_WALL])
+        self._release_laws()
         if self.case.added_damping:
             system.beam.set_damping(RayleighDamping(alpha_per_s=p.rayleigh_alpha_per_s * p.d1_damping_factor,
                                                     beta_s=p.rayleigh_beta_s))
@@ -501,8 +505,15 @@ class Deployment:
         self._finish(rec)
 
     # ------------------------------------------------------------------ driver
-    def run(self, *, resume: bool = False) -> dict:
-        """Run (or resume) all stages; return the metrics (:func:`~contour_fenicsx.deploy.metrics.deployment_metrics`)."""
+    def run(self, *, resume: bool = False, stop_after: str | None = None) -> dict:
+        """Run (or resume) the stages; return the metrics (:func:`~contour_fenicsx.deploy.metrics.deployment_metrics`).
+
+        ``stop_after``: the last stage to run (``None``: all); the metrics
+        then describe the state after it (``"stopped_after"``), and a later
+        ``resume=True`` run continues from its checkpoint.
+        """
+        if stop_after is not None and stop_after not in STAGES:
+            raise InputError(f"stop_after must be one of {', '.join(STAGES)}, got {stop_after!r}")
         if self.anatomy is None:
             raise InputError("Deployment.run needs an anatomy (only crimp() works without one)")
         ck = self.checkpoint_dir
@@ -528,7 +539,7 @@ class Deployment:
             self.schedule.t = {k: tuple(v) for k, v in meta["schedule"]["t"].items()}
             if name == "release":
                 self.system.release_hub()
-                self.system.laws.apply_case(self.case, pair_types=[WIRE_WIRE, WIRE_WALL])
+                self._release_laws()
             load_stage_checkpoint(ck, name, self.system, comm=self.comm)
             self.t = float(meta["t"])
             self.records = [StageRecord(**r) for r in meta["records"]]
@@ -541,15 +552,18 @@ class Deployment:
             if self.sink is not None:
                 self.sink.resume(self.history)
             self.log.info("deploy: resumed after stage %s at t=%.6g s", name, self.t)
+        final = STAGES.index(stop_after) if stop_after is not None else len(STAGES) - 1
         for k, name in enumerate(STAGES[1:], start=1):
-            if k <= last:
+            if k <= last or k > final:
                 continue
             getattr(self, name)()
             if ck is not None:
                 self._write_stage_meta(name, system=True)
         from contour_fenicsx.deploy.metrics import deployment_metrics
 
-        return deployment_metrics(self)
+        m = deployment_metrics(self)
+        m["stopped_after"] = STAGES[max(final, last)]
+        return m
 
     def _write_stage_meta(self, name: str, *, system: bool = False) -> None:
         """The checkpoint of a finished stage (collective); the metadata file goes last."""

@@ -129,7 +129,7 @@ def run_from_cli(args, *, out, comm) -> dict:
         tic = time.perf_counter()
         dep = Deployment(params, anatomy, comm=comm, checkpoint_dir=ck, sink=sink)
         try:
-            metrics = dep.run(resume=args.resume)
+            metrics = dep.run(resume=args.resume, stop_after=getattr(args, "stop_after", None))
         finally:
             sink.close()
         sink.write_history()
