@@ -54,15 +54,19 @@ def _deploy(out: Path, anatomy: Path, *extra: str) -> dict:
     return json.loads((out / "metrics.json").read_text())
 
 
+def _fresh_run(tmp_path_factory, name: str, *extra: str):
+    """(comm, root folder, anatomy folder, result folder, metrics) of a new deployment in a shared folder."""
+    comm = MPI.COMM_WORLD
+    root = Path(comm.bcast(str(tmp_path_factory.mktemp(name)) if comm.rank == 0 else None, root=0))
+    anatomy = _anatomy(comm, root / "anatomy")
+    out = root / "run"
+    return comm, root, anatomy, out, _deploy(out, anatomy, *extra)
+
+
 @pytest.fixture(scope="module")
 def staged(tmp_path_factory):
     """Crimp, settle and approach (the fast variant of the whole deployment)."""
-    comm = MPI.COMM_WORLD
-    root = Path(comm.bcast(str(tmp_path_factory.mktemp("staged")) if comm.rank == 0 else None, root=0))
-    anatomy = _anatomy(comm, root / "anatomy")
-    out = root / "run"
-    metrics = _deploy(out, anatomy, "--stop-after", "approach")
-    return comm, root, anatomy, out, metrics
+    return _fresh_run(tmp_path_factory, "staged", "--stop-after", "approach")
 
 
 STAGES_FAST = ["crimp", "settle", "approach"]
@@ -131,12 +135,8 @@ FULL = [pytest.mark.slow, pytest.mark.xfail(reason="the pole release does not co
 
 @pytest.fixture(scope="module")
 def deployed(tmp_path_factory):
-    comm = MPI.COMM_WORLD
-    root = Path(comm.bcast(str(tmp_path_factory.mktemp("deploy")) if comm.rank == 0 else None, root=0))
-    anatomy = _anatomy(comm, root / "anatomy")
-    out = root / "run"
-    metrics = _deploy(out, anatomy)
-    return comm, root, anatomy, out, metrics
+    """The whole deployment."""
+    return _fresh_run(tmp_path_factory, "deploy")
 
 
 @pytest.mark.mpi
