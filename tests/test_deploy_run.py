@@ -118,14 +118,24 @@ def test_resuming_reproduces_the_approach_and_follows_the_rules(staged, capsys):
         assert m2[key] == pytest.approx(m[key], rel=1e-9, abs=1e-15), key
     assert m2["stages"]["approach"]["steps"] == m["stages"]["approach"]["steps"]
     # other parameters are refused; those of the pole release alone may change before it ran
-    code = main(["deploy", "--anatomy", str(anatomy), *ARGS, "--release-height", "1.5", "--out", str(again),
-                 "--resume", "--stop-after", "approach"])
-    assert code == 2
-    err = capsys.readouterr().err
-    assert "other parameters" in err and "release_height_mm" in err
-    assert _deploy(again, anatomy, "--resume", "--stop-after", "approach", "--friction", "r")["friction"] == "r"
-    code = main(["deploy", "--anatomy", str(anatomy), *ARGS, "--out", str(root / "nothing"), "--resume"])
-    assert code == 2 and "no checkpoints" in capsys.readouterr().err
+    from contour_fenicsx.deploy.protocol import preset
+    from contour_fenicsx.deploy.run import _prepare_checkpoints
+    from contour_fenicsx.errors import InputError
+
+    ck = again / "checkpoints"
+    base = dict(wires_per_layer=4, release_height_mm=1.0, friction="p0", crimp_settle_time_s=0.0005)
+    with pytest.raises(InputError, match="release_height_mm"):
+        _prepare_checkpoints(ck, preset("quick", **dict(base, release_height_mm=1.5)), resume=True, comm=comm)
+    _prepare_checkpoints(ck, preset("quick", **dict(base, friction="r")), resume=True, comm=comm)
+    with pytest.raises(InputError, match="no checkpoints"):
+        _prepare_checkpoints(root / "nothing", preset("quick", **base), resume=True, comm=comm)
+    if comm.size == 1:  # through the command line (which aborts every rank on an error under MPI)
+        code = main(["deploy", "--anatomy", str(anatomy), *ARGS, "--release-height", "1.5", "--out", str(again),
+                     "--resume", "--stop-after", "approach"])
+        assert code == 2
+        err = capsys.readouterr().err
+        assert "other parameters" in err and "release_height_mm" in err
+        assert _deploy(again, anatomy, "--resume", "--stop-after", "approach", "--friction", "r")["friction"] == "r"
 
 
 #: The whole deployment: slow, and expected to fail in this version (see the module docstring).
