@@ -271,6 +271,7 @@ def test_two_ranks_agree_with_one(deployed, tmp_path):
     ck.mkdir()
     dep = Deployment(params, load_anatomy(anatomy, comm=MPI.COMM_SELF), comm=MPI.COMM_SELF, checkpoint_dir=ck)
     s = dep.run()
+    dep.close()
     assert s["in_equilibrium"]
     assert m["hub_height_above_neck_mm"] == pytest.approx(s["hub_height_above_neck_mm"], abs=0.05)
     assert m["A_contact_final_mm2"] == pytest.approx(s["A_contact_final_mm2"], rel=0.15)

@@ -229,6 +229,27 @@ class Deployment:
                                    line_search=self.p.newton_line_search,
                                    stagnation_atol=self.p.newton_stagnation_atol_N, break_cycles=True)
 
+    @staticmethod
+    def _free_model_solvers(model) -> None:
+        """Destroy the Newton solvers a beam or wall model made for itself (collective, in a fixed order)."""
+        for key in sorted(getattr(model, "_solvers", {})):
+            model._solvers.pop(key).destroy()
+
+    def close(self) -> None:
+        """Free the PETSc objects of the coupled system and the models (collective).
+
+        Call it on every rank at the end: left to the garbage collector, the
+        collective destruction of MUMPS factorizations happens at different
+        moments on different ranks (a 2-rank test run died with exit code 15
+        in the module after a deployment).
+        """
+        if self.system is not None:
+            self.system.destroy()
+            self._free_model_solvers(self.system.beam)
+            if self.wall is not None:
+                self._free_model_solvers(self.wall)
+            self.system = None
+
     # ------------------------------------------------------------------ stepping
     def _run_stage(self, name: str, t1: float, dt_max: float, *, dt_initial: float | None = None,
                    record: StageRecord | None = None) -> StageRecord:
@@ -356,6 +377,7 @@ class Deployment:
         if path is not None:
             save_beam_state(path, beam, meta=meta)
         system.destroy()
+        self._free_model_solvers(beam)  # the drive onto the crimped shape solved with the beam's own solver
         self.system = None
         return meta
 

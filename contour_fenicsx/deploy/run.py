@@ -132,6 +132,7 @@ def run_from_cli(args, *, out, comm) -> dict:
             metrics = dep.run(resume=args.resume, stop_after=getattr(args, "stop_after", None))
         finally:
             sink.close()
+            dep.close()
         sink.write_history()
         metrics["anatomy"] = anatomy.name
         metrics["resumed"] = bool(args.resume)
@@ -141,7 +142,8 @@ def run_from_cli(args, *, out, comm) -> dict:
         log.info("deploy: eta_cov %.3f, g_max %.3f mm, u_tip %.3f mm, max penetration %.2e mm, kinetic energy "
                  "%.2e mJ, residual %.2e N%s", metrics["eta_cov"], metrics["g_max_mm"], metrics["u_tip_final_mm"],
                  metrics["max_penetration_mm"], metrics["kinetic_energy_final"], metrics["residual_norm_final"],
-                 "" if metrics["in_equilibrium"] else " (NOT in equilibrium: see metrics.json)")
+                 f" (stopped after {metrics['stopped_after']})" if metrics["stopped_after"] != "release"
+                 else "" if metrics["in_equilibrium"] else " (NOT in equilibrium: see metrics.json)")
         return metrics
     finally:
         if handler is not None:
