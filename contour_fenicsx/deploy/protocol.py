@@ -67,7 +67,10 @@ class DeploymentParameters:
         contact_smoothing_wire_radii: Width of the C1 penalty onset
             (``ContactLaw.smoothing_mm``) in wire radii.
         wire_wire_penalty_scale, catheter_penalty_scale, wall_penalty_scale:
-            Factors on the default penalties of docs/contact.md.
+            Factors on the default penalties of docs/contact.md. Catheter
+            x 0.1: with x 0.01 the wires near the hub pressed into the
+            retracting catheter tip beyond the penetration bound 1 mm before
+            the end of a free-space retraction (2 x 4 braid).
         max_penetration_wire_radii: Converged steps that penetrate deeper
             (in wire radii) are rejected and cut.
         axial_step_mm: Largest catheter tip or hub travel per step during
