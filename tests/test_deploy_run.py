@@ -73,16 +73,21 @@ def staged(tmp_path_factory):
 STAGES_FAST = ["crimp", "settle", "approach"]
 
 
-@pytest.mark.mpi
-def test_the_stages_up_to_the_approach_write_their_outputs_and_checkpoints(staged):
-    comm, root, anatomy, out, m = staged
-    assert m["stopped_after"] == "approach" and list(m["stages"]) == STAGES_FAST
+def _output_files_and_history(out: Path) -> list[dict]:
+    """Check that every output file of a run exists; return the rows of its history.csv."""
     for name in ("metrics.json", "history.csv", "parameters.json", "deploy.log", "manifest.json"):
         assert (out / name).is_file(), name
     for name in ("crimp.bp", "device.bp", "wall.bp"):
         assert (out / name).is_dir(), name
     with open(out / "history.csv") as f:
-        rows = list(csv.DictReader(f))
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.mpi
+def test_the_stages_up_to_the_approach_write_their_outputs_and_checkpoints(staged):
+    comm, root, anatomy, out, m = staged
+    assert m["stopped_after"] == "approach" and list(m["stages"]) == STAGES_FAST
+    rows = _output_files_and_history(out)
     stages = [r["stage"] for r in rows]
     assert [s for i, s in enumerate(stages) if i == 0 or s != stages[i - 1]] == STAGES_FAST
     assert m["n_steps"] == sum(m["stages"][s]["steps"] for s in STAGES_FAST)
@@ -180,12 +185,7 @@ def test_the_device_ends_in_the_sac_at_rest_without_deep_penetration(deployed):
 @FULL[1]
 def test_outputs_history_and_checkpoints(deployed):
     comm, root, anatomy, out, m = deployed
-    for name in ("metrics.json", "history.csv", "parameters.json", "deploy.log", "manifest.json"):
-        assert (out / name).is_file(), name
-    for name in ("crimp.bp", "device.bp", "wall.bp"):
-        assert (out / name).is_dir(), name
-    with open(out / "history.csv") as f:
-        rows = list(csv.DictReader(f))
+    rows = _output_files_and_history(out)
     stages = [r["stage"] for r in rows]
     assert stages[0] == "crimp" and stages[-1] == "release"
     assert [s for i, s in enumerate(stages) if i == 0 or s != stages[i - 1]] == \

@@ -262,7 +262,7 @@ class Deployment:
         opts = StepperOptions(dt_initial=min(dt_initial or dt_max, dt_max), dt_min=min(self.p.dt_min_s, dt_max),
                               dt_max=dt_max, grow=1.5, shrink=0.5, easy_iterations=6,
                               accept_residual=self.p.forced_step_residual_N,
-                              accept_below_dt=min(self.p.forced_step_below_s, dt_max))
+                              accept_below_dt=self.p.forced_step_below_s)
         tic = time.perf_counter()
         n0 = system.newton_iterations
         last_log = [time.perf_counter()]

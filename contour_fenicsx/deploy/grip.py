@@ -35,6 +35,7 @@ import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from contour_fenicsx.contact._petsc import insert_blocks
 from contour_fenicsx.errors import InputError
 
 
@@ -102,28 +103,33 @@ class CatheterGrip:
         own = self.beam.owned_vertices
         return np.flatnonzero(self.weight[:own] > 0)
 
+    def spring_forces(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(vertices, forces)``: the owned held vertices and ``k_i (x_i - x_i^hold)`` on each, N.
+
+        The residual contribution of the grip; empty when it is off.
+        """
+        if not self.active:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+        idx = self._held_owned()
+        x = self.beam.vertex_positions()[idx]
+        return idx, (self.k * self.weight[idx])[:, None] * (x - (self.x_hold0[idx] + self._offset))
+
     def add_residual(self, b: PETSc.Vec) -> None:
-        """``k_i (x_i - x_i^hold)`` on the translation rows of the held vertices."""
-        if self.active:
-            idx = self._held_owned()
-            if len(idx):
-                x = self.beam.vertex_positions()[idx]
-                r = (self.k * self.weight[idx])[:, None] * (x - (self.x_hold0[idx] + self._offset))
-                d = self._dofs[idx].ravel()
-                keep = d >= 0
-                b.setValues(d[keep].astype(PETSc.IntType), r.ravel()[keep], addv=PETSc.InsertMode.ADD_VALUES)
+        """The spring forces on the translation rows of the held vertices."""
+        idx, r = self.spring_forces()
+        if len(idx):
+            d = self._dofs[idx].ravel()
+            keep = d >= 0
+            b.setValues(d[keep].astype(PETSc.IntType), r.ravel()[keep], addv=PETSc.InsertMode.ADD_VALUES)
         b.assemble()
 
     def add_jacobian(self, A: PETSc.Mat) -> None:
-        """``k_i`` on the diagonal of the held vertices' translation rows."""
+        """``k_i I`` on the diagonal blocks of the held vertices' translations."""
         if not self.active:
             return
         idx = self._held_owned()
-        d = self._dofs[idx].ravel()
-        v = np.repeat(self.k * self.weight[idx], 3)
-        keep = d >= 0
-        for row, val in zip(d[keep].tolist(), v[keep].tolist()):
-            A.setValue(row, row, val, addv=PETSc.InsertMode.ADD_VALUES)
+        blocks = (self.k * self.weight[idx])[:, None, None] * np.eye(3)[None, :, :]
+        insert_blocks(A, self._dofs[idx], blocks)
 
     def sparsity(self):
         """None: every entry is on the diagonal."""

@@ -389,10 +389,8 @@ class DeviceSystem:
         rb = r.reshape(-1).copy()
         own = np.flatnonzero(nd[:, 0] < 6 * own_b)
         np.subtract.at(rb, nd[own].ravel(), f[gid[own]].ravel())
-        if self.grip is not None and self.grip.active:
-            idx = np.flatnonzero(self.grip.weight[: beam.owned_vertices] > 0)
-            x = beam.vertex_positions()[idx]
-            spring = (self.grip.k * self.grip.weight[idx])[:, None] * (x - (self.grip.x_hold0[idx] + self.grip._offset))
+        if self.grip is not None:
+            idx, spring = self.grip.spring_forces()
             np.add.at(rb, beam.translation_dofs()[idx].ravel(), spring.ravel())
         mask_b = self.solver.bc_mask[0][: len(rb)]
         total = float(np.sum(rb[~mask_b] ** 2))
