@@ -164,6 +164,59 @@ def test_wire_wire_tangent_matches_finite_differences(angle_deg, mu, stick_only,
     assert err < 1e-7
 
 
+def _curved_crossing(angle_deg, shift, n=8, h=0.25, bend=0.3, r=0.015, depth=0.3):
+    """Two strongly curved wires (curvature radius 1.7 mm, 8.6 degrees per segment) crossing at an angle;
+    ``shift`` slides the second along its length and sideways, over the piece junctions of both."""
+    s = np.arange(n + 1) * h - n * h / 2
+    w0 = np.column_stack([s, bend * s**2, np.zeros_like(s)])
+    a = np.radians(angle_deg)
+    s1 = s + shift
+    w1 = np.column_stack([s1 * np.cos(a) + shift, s1 * np.sin(a), (2 - depth) * r - 0.5 * bend * s1**2])
+    x = np.vstack([w0, w1])
+    seg = np.array([[i, i + 1] for i in range(n)] + [[n + 1 + i, n + 2 + i] for i in range(n)])
+    wire = np.array([0] * n + [1] * n)
+    _, prev, nxt, _ = K.order_wires(seg, wire, len(x))
+    P = K.build_pieces(seg, wire, prev, nxt, np.full(2 * n, r), x)
+    cand = np.array([[i, j] for i in range(len(P[0])) for j in range(len(P[0])) if P[2][i] == 0 and P[2][j] == 1])
+    return x, P, cand
+
+
+def _wire_wire(x, P, cand, jac, xn=None):
+    pn, pc, pw, po, pper, pprev, pnext, pown, prad, plen = P
+    return K.eval_wire_wire_pieces(x, x if xn is None else xn, pn, pc, pw, prad, plen, pprev, pnext, cand, GX, GW,
+                                   100.0, 50.0, 0.5, 0.0, False, 0.0, S_LO, S_HI, 2, 4, NO_KEYS, NO_TAU, jac,
+                                   np.ones(len(x)))
+
+
+@pytest.mark.parametrize("angle_deg", [30.0, 15.0])
+def test_wire_wire_force_is_continuous_as_a_crossing_slides_over_piece_junctions(angle_deg):
+    """The point/line blending weight follows the tangents at the contact point, so the force does not
+    jump when the contact moves on to the next piece (a weight per piece, from its chord, jumped by up to
+    80 % of the force here)."""
+    force, kinds = [], set()
+    for shift in np.linspace(-0.3, 0.3, 301):
+        x, P, cand = _curved_crossing(angle_deg, shift)
+        rec = _wire_wire(x, P, cand, False)
+        force.append(np.linalg.norm(K.nodal_sum(rec[0], rec[1], len(x))[9:].sum(axis=0)))
+        kinds |= set(rec[4][:, K.II_KIND].tolist())
+    force = np.array(force)
+    assert force.max() > 0.5
+    if angle_deg == 15.0:
+        assert kinds == {K.KIND_POINT, K.KIND_LINE}
+    # 301 samples over 0.6 mm of sliding: a smooth force changes by a small fraction per sample
+    assert np.abs(np.diff(force)).max() < 0.03 * force.max()
+
+
+def test_blended_wire_wire_tangent_of_curved_wires_matches_finite_differences():
+    """The weight's dependence on the contact parameters enters the tangent (curved wires, 15 degrees)."""
+    rng = np.random.default_rng(11)
+    x, P, cand = _curved_crossing(15.0, 0.02)
+    xn = x + rng.normal(0, 0.001, x.shape)
+    err, recs = _fd_error(lambda X, jac: [_wire_wire(X, P, cand, jac, xn)], x, h=1e-8)
+    assert {K.KIND_POINT, K.KIND_LINE} <= set(recs[0][4][:, K.II_KIND].tolist())
+    assert err < 1e-6
+
+
 def _wall_case(which, rng):
     if which == "groove":
         kink = 0.15

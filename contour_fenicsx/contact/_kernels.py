@@ -1484,35 +1484,78 @@ def _piece_project(x, xs, nt, ct):
 
 
 @njit(cache=True)
-def _angle_weight_chords(Xs, chs, Xt, cht, s_lo, s_hi):
-    """Point-contact weight from the angle between two pieces' chords.
-
-    e_s = sum_k chs_k Xs_k (chs_k = b_k + e_k). w = 1 for cos^2 <= s_lo,
-    0 for cos^2 >= s_hi, C1 smoothstep between. Returns (w, dw/dq (18)).
-    """
-    e1 = np.zeros(3)
-    e2 = np.zeros(3)
-    for k in range(3):
-        e1 += chs[k] * Xs[k]
-        e2 += cht[k] * Xt[k]
-    l1 = e1 @ e1
-    l2 = e2 @ e2
-    b = e1 @ e2
-    s = b * b / (l1 * l2)
-    dw = np.zeros(18)
+def _smooth_angle_weight(s, s_lo, s_hi):
+    """w(cos^2): 1 for cos^2 <= s_lo, 0 for cos^2 >= s_hi, C1 smoothstep between; (w, dw/dcos^2)."""
     if s <= s_lo:
-        return 1.0, dw
+        return 1.0, 0.0
     if s >= s_hi:
-        return 0.0, dw
+        return 0.0, 0.0
     xx = (s_hi - s) / (s_hi - s_lo)
-    w = xx * xx * (3.0 - 2.0 * xx)
-    dwds = 6.0 * xx * (1.0 - xx) * (-1.0 / (s_hi - s_lo))
-    ds1 = 2.0 * b * e2 / (l1 * l2) - 2.0 * s * e1 / l1
-    ds2 = 2.0 * b * e1 / (l1 * l2) - 2.0 * s * e2 / l2
+    return xx * xx * (3.0 - 2.0 * xx), 6.0 * xx * (1.0 - xx) * (-1.0 / (s_hi - s_lo))
+
+
+@njit(cache=True)
+def _tangent(X, cp):
+    """Tangent sum_k cp_k X_k of a piece at a parameter (cp: the coefficients' derivatives)."""
+    T = np.zeros(3)
+    for k in range(3):
+        T += cp[k] * X[k]
+    return T
+
+
+@njit(cache=True)
+def _cos2(Ts, Tt):
+    """cos^2 of the angle between two tangents and its gradients with respect to them."""
+    l1 = Ts @ Ts
+    l2 = Tt @ Tt
+    b = Ts @ Tt
+    s = b * b / (l1 * l2)
+    return s, 2.0 * b * Tt / (l1 * l2) - 2.0 * s * Ts / l1, 2.0 * b * Ts / (l1 * l2) - 2.0 * s * Tt / l2
+
+
+@njit(cache=True)
+def _param_gradient(dc, cp, off):
+    """dp/dq of a piece parameter p from dc_k/dq = cp_k dp/dq on the piece's three coefficients.
+
+    ``dc`` rows ``off .. off + 2`` are the piece's coefficient derivatives as
+    returned by :func:`_closest_geometry` (with the sign of ``cp``).
+    """
+    nrm = 0.0
+    g = np.zeros(dc.shape[1])
+    for k in range(3):
+        nrm += cp[k] * cp[k]
+        g += cp[k] * dc[off + k]
+    return g / nrm
+
+
+@njit(cache=True)
+def _angle_weight_tangents(Xs, cs1, cs2, Ps, Xt, ct1, ct2, Pt, s_lo, s_hi, want_jac):
+    """Point/line blending weight from the angle between the two centreline tangents.
+
+    The tangents are taken at the contact parameters (``cs1``, ``ct1``: the
+    coefficients' first derivatives there, ``cs2``, ``ct2`` the second), so
+    the weight is continuous as a contact point moves from one C1 piece to
+    the next, which a weight per piece (from its chord) is not. ``Ps``,
+    ``Pt``: the parameters' gradients with respect to the 18 nodal
+    coordinates (zero for a fixed Gauss point). Returns (w, dw/dq (18)).
+    """
+    Ts = _tangent(Xs, cs1)
+    Tt = _tangent(Xt, ct1)
+    s, gs, gt = _cos2(Ts, Tt)
+    w, dwds = _smooth_angle_weight(s, s_lo, s_hi)
+    dw = np.zeros(18)
+    if not want_jac or dwds == 0.0:
+        return w, dw
+    Ss = _tangent(Xs, cs2)
+    St = _tangent(Xt, ct2)
     for k in range(3):
         for a in range(3):
-            dw[3 * k + a] += dwds * chs[k] * ds1[a]
-            dw[9 + 3 * k + a] += dwds * cht[k] * ds2[a]
+            dw[3 * k + a] += dwds * cs1[k] * gs[a]
+            dw[9 + 3 * k + a] += dwds * ct1[k] * gt[a]
+    cs_ = dwds * (gs @ Ss)
+    ct_ = dwds * (gt @ St)
+    for col in range(18):
+        dw[col] += cs_ * Ps[col] + ct_ * Pt[col]
     return w, dw
 
 
@@ -1555,8 +1598,8 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
     Cp = np.zeros((6, 2))
     Cpp = np.zeros((6, 2, 2))
     nodes6 = np.zeros(6, dtype=np.int64)
-    chs = np.zeros(3)
-    cht = np.zeros(3)
+    no_p = np.zeros(18)
+    dw = np.zeros(18)
     # chords and deviation bounds of the pieces that appear (cheap rejection tests)
     npc = piece_nodes.shape[0]
     ch0 = np.zeros((npc, 3))
@@ -1585,8 +1628,6 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
             ns_ = piece_nodes[s]
             cs_ = piece_coef[s]
             rs = piece_radius[s]
-            for q in range(3):
-                chs[q] = cs_[q, 1] + cs_[q, 2]
             sa0, sa1, sdev = ch0[s], ch1[s], chd[s]
             # ---- point contact
             for k in range(k0, k1):
@@ -1598,13 +1639,6 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
                 lim = rs + piece_radius[t] + sdev + chd[t]
                 if dch >= lim * lim:
                     continue
-                for q in range(3):
-                    cht[q] = ct_[q, 1] + ct_[q, 2]
-                    Xl[q] = x[ns_[q]]
-                    Xl[3 + q] = x[nt_[q]]
-                w, dw = _angle_weight_chords(Xl[0:3], chs, Xl[3:6], cht, s_lo, s_hi)
-                if w <= 0.0:
-                    continue
                 ok, u, v = _pieces_closest(x, ns_, cs_, nt_, ct_)
                 if not ok or u < 0.0 or u >= 1.0 or v < 0.0 or v >= 1.0:
                     continue
@@ -1615,6 +1649,15 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
                 off = rs + piece_radius[t]
                 if dd >= off or dd <= 0.0:
                     continue
+                for q in range(3):
+                    Xl[q] = x[ns_[q]]
+                    Xl[3 + q] = x[nt_[q]]
+                cu, cu1, cu2 = _piece_coeffs(cs_, u)
+                cv, cv1, cv2 = _piece_coeffs(ct_, v)
+                w, _ = _angle_weight_tangents(Xl[0:3], cu1, cu2, no_p, Xl[3:6], cv1, cv2, no_p, s_lo, s_hi,
+                                              False)
+                if w <= 0.0:
+                    continue
                 if sweep == 0:
                     m += 1
                     continue
@@ -1623,8 +1666,6 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
                     nodes6[3 + q] = nt_[q]
                 for q in range(6):
                     Xnl[q] = xn[nodes6[q]]
-                cu, cu1, cu2 = _piece_coeffs(cs_, u)
-                cv, cv1, cv2 = _piece_coeffs(ct_, v)
                 Cp[:, :] = 0.0
                 Cpp[:, :, :] = 0.0
                 for q in range(3):
@@ -1635,6 +1676,10 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
                     Cpp[q, 0, 0] = cu2[q]
                     Cpp[3 + q, 1, 1] = -cv2[q]
                 dist, dg, Hg, n, dn, cc, dc, du, ddu = _closest_geometry(Xl, Xnl, c, Cp, Cpp, 2, want_jac)
+                if want_jac:
+                    Pu = _param_gradient(dc, cu1, 0)
+                    Pv = -_param_gradient(dc, cv1, 3)
+                    w, dw = _angle_weight_tangents(Xl[0:3], cu1, cu2, Pu, Xl[3:6], cv1, cv2, Pv, s_lo, s_hi, True)
                 g = dist - off
                 partner = piece_wire[t]
                 key = (s * n_partner + partner) * n_slot
@@ -1689,10 +1734,12 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
                     nt_ = piece_nodes[t]
                     ct_ = piece_coef[t]
                     for q in range(3):
-                        cht[q] = ct_[q, 1] + ct_[q, 2]
                         Xl[q] = x[ns_[q]]
                         Xl[3 + q] = x[nt_[q]]
-                    w, dw = _angle_weight_chords(Xl[0:3], chs, Xl[3:6], cht, s_lo, s_hi)
+                    cu, cu1, cu2 = _piece_coeffs(cs_, gp_u[gi])
+                    cv, cv1, cv2 = _piece_coeffs(ct_, best_v)
+                    w, _ = _angle_weight_tangents(Xl[0:3], cu1, cu2, no_p, Xl[3:6], cv1, cv2, no_p, s_lo, s_hi,
+                                                  False)
                     if w >= 1.0:
                         continue
                     if sweep == 0:
@@ -1703,8 +1750,6 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
                         nodes6[3 + q] = nt_[q]
                     for q in range(6):
                         Xnl[q] = xn[nodes6[q]]
-                    cu, _, _ = _piece_coeffs(cs_, gp_u[gi])
-                    cv, cv1, cv2 = _piece_coeffs(ct_, best_v)
                     Cp[:, :] = 0.0
                     Cpp[:, :, :] = 0.0
                     for q in range(3):
@@ -1713,6 +1758,10 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
                         Cp[3 + q, 0] = -cv1[q]
                         Cpp[3 + q, 0, 0] = -cv2[q]
                     dist, dg, Hg, n, dn, cc, dc, du, ddu = _closest_geometry(Xl, Xnl, c, Cp, Cpp, 1, want_jac)
+                    if want_jac and w > 0.0:
+                        Pv = -_param_gradient(dc, cv1, 3)
+                        w, dw = _angle_weight_tangents(Xl[0:3], cu1, cu2, no_p, Xl[3:6], cv1, cv2, Pv, s_lo, s_hi,
+                                                       True)
                     g = dist - off
                     partner = wire
                     key = (s * n_partner + partner) * n_slot + 1 + gi
