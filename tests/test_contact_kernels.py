@@ -364,6 +364,27 @@ def test_penalty_potential_is_the_integral_of_the_normal_law():
     np.testing.assert_allclose(penalty_potential(0.02, eps), 0.5 * eps * 0.02**2)
 
 
+@pytest.mark.parametrize("angle_deg", [70.0, 15.0, 3.0])
+def test_wire_wire_tangent_with_zone_weights_matches_finite_differences(angle_deg):
+    """Node weights that vary along both wires (a crossing next to a pole zone): the weights' change with
+    the contact parameters is part of the tangent (leaving it out was a 9 % error in a deployment)."""
+    rng = np.random.default_rng(7)
+    x, P = _two_wires(angle_deg, rng)
+    pn, pc, pw, po, pper, pprev, pnext, pown, prad, plen = P
+    xn = x + rng.normal(0, 0.01, x.shape)
+    cand = np.array([[i, j] for i in range(len(pn)) for j in range(len(pn)) if pw[i] == 0 and pw[j] == 1])
+    node_w = rng.uniform(0.2, 0.8, len(x))
+
+    def fun(X, jac):
+        return [K.eval_wire_wire_pieces(X, xn, pn, pc, pw, prad, plen, pprev, pnext, cand, GX, GW, 100.0, 50.0,
+                                        0.5, 0.3, False, 0.0, S_LO, S_HI, 2, 4, NO_KEYS, NO_TAU, jac, node_w)]
+
+    err, recs = _fd_error(fun, x)
+    assert len(recs[0][4]) > 0
+    assert np.all(recs[0][3][:, K.FI_ZONE] < 0.7)
+    assert err < 1e-7
+
+
 def test_wire_wire_forces_scale_with_the_zone_weights_of_the_nodes():
     rng = np.random.default_rng(5)
     x, P = _two_wires(70.0, rng)

@@ -1560,12 +1560,22 @@ def _angle_weight_tangents(Xs, cs1, cs2, Ps, Xt, ct1, ct2, Pt, s_lo, s_hi, want_
 
 
 @njit(cache=True)
-def _zone_weight(node_w, nodes, c):
-    """Contact weight of a piece at the point with shape coefficients ``c``, clipped to [0, 1]."""
+def _zone_weight(node_w, nodes, c, c1):
+    """Contact weight of a piece at a contact parameter, clipped to [0, 1], and its parameter derivative.
+
+    ``c``, ``c1``: the piece's shape coefficients and their derivatives at the
+    parameter. The derivative is 0 where the weight is clipped.
+    """
     z = 0.0
+    z1 = 0.0
     for q in range(3):
         z += c[q] * node_w[nodes[q]]
-    return min(1.0, max(0.0, z))
+        z1 += c1[q] * node_w[nodes[q]]
+    if z >= 1.0:
+        return 1.0, 0.0
+    if z <= 0.0:
+        return 0.0, 0.0
+    return z, z1
 
 
 @njit(cache=True)
@@ -1586,8 +1596,8 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
     ``node_w``: contact weight per node in [0, 1] (0 inside a zone where
     wire-wire contact is off, ramping up next to it). A contact point's
     force and tangent are scaled by the product of the two pieces' weights
-    interpolated at its parameters (the tangent leaves out the weights'
-    derivatives), so that a crossing that slides out of an excluded zone
+    interpolated at its parameters (their derivatives through the contact
+    parameters are part of the tangent), so that a crossing that slides out of an excluded zone
     takes up its force gradually instead of at once.
     """
     ng = gp_u.shape[0]
@@ -1600,6 +1610,9 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
     nodes6 = np.zeros(6, dtype=np.int64)
     no_p = np.zeros(18)
     dw = np.zeros(18)
+    dzw = np.zeros(18)
+    Pu = np.zeros(18)
+    Pv = np.zeros(18)
     # chords and deviation bounds of the pieces that appear (cheap rejection tests)
     npc = piece_nodes.shape[0]
     ch0 = np.zeros((npc, 3))
@@ -1688,11 +1701,16 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
                 tau = _history(h_keys, h_tau, key, alt1, alt2)
                 Rk, Jk, tn, tt, stick = _penalty_friction(g, dg, Hg, n, dn, cc, dc, du, ddu, eps_point,
                                                           kt * eps_point, mu, stick_only, 1.0, tau, want_jac, g0)
-                zw = _zone_weight(node_w, ns_, cu) * _zone_weight(node_w, nt_, cv)
+                zs, zs1 = _zone_weight(node_w, ns_, cu, cu1)
+                zt, zt1 = _zone_weight(node_w, nt_, cv, cv1)
+                zw = zs * zt
                 if want_jac:
+                    # d(zw)/dq through the contact parameters: zs' zt du/dq + zs zt' dv/dq
+                    for b in range(18):
+                        dzw[b] = zs1 * zt * Pu[b] + zs * zt1 * Pv[b]
                     for a in range(18):
                         for b in range(18):
-                            Jk[a, b] = zw * (w * Jk[a, b] + Rk[a] * dw[b])
+                            Jk[a, b] = zw * (w * Jk[a, b] + Rk[a] * dw[b]) + w * Rk[a] * dzw[b]
                 Rk = (zw * w) * Rk
                 slipinc = np.sqrt(max(0.0, du @ du - (du @ n) ** 2))
                 _store(m, nodes, R, J, fi, ii, keys, nodes6, Rk, Jk, want_jac, g, tn, tt, w * zw, Bs, n, slipinc,
@@ -1758,8 +1776,9 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
                         Cp[3 + q, 0] = -cv1[q]
                         Cpp[3 + q, 0, 0] = -cv2[q]
                     dist, dg, Hg, n, dn, cc, dc, du, ddu = _closest_geometry(Xl, Xnl, c, Cp, Cpp, 1, want_jac)
-                    if want_jac and w > 0.0:
+                    if want_jac:
                         Pv = -_param_gradient(dc, cv1, 3)
+                    if want_jac and w > 0.0:
                         w, dw = _angle_weight_tangents(Xl[0:3], cu1, cu2, no_p, Xl[3:6], cv1, cv2, Pv, s_lo, s_hi,
                                                        True)
                     g = dist - off
@@ -1775,12 +1794,14 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
                                 for b in range(18):
                                     Jk[a, b] = (1.0 - w) * Jk[a, b] - Rk[a] * dw[b]
                         Rk = (1.0 - w) * Rk
-                    zw = _zone_weight(node_w, ns_, cu) * _zone_weight(node_w, nt_, cv)
+                    zs, _ = _zone_weight(node_w, ns_, cu, cu1)  # at a fixed Gauss point
+                    zt, zt1 = _zone_weight(node_w, nt_, cv, cv1)
+                    zw = zs * zt
                     if zw < 1.0:
                         if want_jac:
                             for a in range(18):
                                 for b in range(18):
-                                    Jk[a, b] = zw * Jk[a, b]
+                                    Jk[a, b] = zw * Jk[a, b] + Rk[a] * zs * zt1 * Pv[b]
                         Rk = zw * Rk
                     slipinc = np.sqrt(max(0.0, du @ du - (du @ n) ** 2))
                     _store(m, nodes, R, J, fi, ii, keys, nodes6, Rk, Jk, want_jac, g, tn, tt,
