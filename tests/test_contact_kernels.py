@@ -217,6 +217,30 @@ def test_blended_wire_wire_tangent_of_curved_wires_matches_finite_differences():
     assert err < 1e-6
 
 
+#: Two bent wires of a released braid (mm, three nodes each) whose middle pieces cross at 21 degrees, about one
+#: wire radius deep: at the chords' closest points the Hessian of the squared distance is indefinite.
+BENT_CROSSING = np.array([[-0.03655, -0.19207, -0.30283], [-0.00884, 0.0141, 0.02293], [-0.01825, 0.06243, 0.10751],
+                          [0.11127, 0.11918, 0.23116], [0.01461, 0.04649, 0.05583], [-0.06224, -0.05014, -0.11461]])
+
+
+def test_a_crossing_of_bent_wires_with_an_indefinite_start_is_found():
+    """The closest points are found by Gauss-Newton steps where Newton's Hessian is indefinite (the first
+    iterate used to be rejected, and the crossing went on unresisted)."""
+    x = BENT_CROSSING
+    seg = np.array([[0, 1], [1, 2], [3, 4], [4, 5]])
+    wire = np.array([0, 0, 1, 1])
+    _, prev, nxt, _ = K.order_wires(seg, wire, len(x))
+    P = K.build_pieces(seg, wire, prev, nxt, np.full(4, 0.015), x)
+    ok, u, v = K._pieces_closest(x, P[0][1], P[1][1], P[0][4], P[1][4])
+    assert ok and 0.0 <= u < 1.0 and 0.0 <= v < 1.0
+    cand = np.array([[i, j] for i in range(len(P[0])) for j in range(len(P[0])) if P[2][i] == 0 and P[2][j] == 1])
+    rec = _wire_wire(x, P, cand, True)
+    point = rec[4][:, K.II_KIND] == K.KIND_POINT
+    assert point.any() and rec[3][point, K.FI_GAP].min() < -0.01
+    err, _ = _fd_error(lambda X, jac: [_wire_wire(X, P, cand, jac)], x.copy(), h=1e-8)
+    assert err < 1e-6
+
+
 def _wall_case(which, rng):
     if which == "groove":
         kink = 0.15

@@ -1423,29 +1423,48 @@ def filter_pieces(pairs, queries, x, piece_nodes, piece_coef, piece_wire, piece_
 
 @njit(cache=True)
 def _pieces_closest(x, ns, cs, nt, ct):
-    """Closest points (u, v) of two pieces by Newton from the chords' closest points.
+    """Closest points (u, v) of two pieces: a stationary point of |B_s(u) - B_t(v)|^2 from the chords'.
 
-    Returns (ok, u, v): ok False if Newton does not converge inside a
-    neighbourhood of the pieces or the Hessian is not positive definite
-    (nearly parallel pieces: line contact takes over there).
+    Newton steps where the Hessian of the squared distance is positive
+    definite, Gauss-Newton steps (its tangent part ``[[Bs'.Bs', -Bs'.Bt'],
+    [., Bt'.Bt']]``, positive definite unless the pieces are parallel)
+    where it is not: with strongly bent wires the curvature terms
+    ``d . B''`` make the Hessian indefinite away from the solution (measured
+    on a released braid: a crossing at 21 degrees between wires bent to a
+    0.3 mm radius was rejected at its first iterate and went 1 wire radius
+    deep unresisted). The stationary point must have a non-singular
+    Hessian (the contact's tangent inverts it; a saddle of the distance,
+    two wires crossing while both bend around each other, is a valid
+    contact point).
+
+    Returns (ok, u, v): ok False for nearly parallel pieces (line contact
+    takes over there), when the iteration leaves a neighbourhood of the
+    pieces or does not converge.
     """
     a0, a1, _ = _chord(x, ns, cs)
     b0, b1, _ = _chord(x, nt, ct)
     u, v, _ = segment_segment_closest(a0, a1, b0, b1)
-    for it in range(30):
+    for it in range(60):
         Bs, Bs1, Bs2 = _piece_eval(x, ns, cs, u)
         Bt, Bt1, Bt2 = _piece_eval(x, nt, ct, v)
         d = Bs - Bt
         F0 = d @ Bs1
         F1 = -(d @ Bt1)
-        H00 = Bs1 @ Bs1 + d @ Bs2
+        G00 = Bs1 @ Bs1
+        G11 = Bt1 @ Bt1
         H01 = -(Bs1 @ Bt1)
-        H11 = Bt1 @ Bt1 - d @ Bt2
-        det = H00 * H11 - H01 * H01
-        if det <= 1e-12 * H00 * H11 or H00 <= 0.0:
+        gdet = G00 * G11 - H01 * H01
+        if gdet <= 1e-12 * G00 * G11:
             return False, u, v
-        du = -(H11 * F0 - H01 * F1) / det
-        dv = -(H00 * F1 - H01 * F0) / det
+        H00 = G00 + d @ Bs2
+        H11 = G11 - d @ Bt2
+        det = H00 * H11 - H01 * H01
+        if H00 > 0.0 and det > 0.1 * gdet:  # Newton
+            du = -(H11 * F0 - H01 * F1) / det
+            dv = -(H00 * F1 - H01 * F0) / det
+        else:  # Gauss-Newton
+            du = -(G11 * F0 - H01 * F1) / gdet
+            dv = -(G00 * F1 - H01 * F0) / gdet
         stp = max(abs(du), abs(dv))
         if stp > 0.5:
             du *= 0.5 / stp
@@ -1454,33 +1473,37 @@ def _pieces_closest(x, ns, cs, nt, ct):
         v += dv
         if u < -0.5 or u > 1.5 or v < -0.5 or v > 1.5:
             return False, u, v
-        if stp < 1e-14:
-            return True, u, v
-    return True, u, v
+        if stp < 1e-13:
+            return abs(det) > 1e-8 * G00 * G11, u, v
+    return False, u, v
 
 
 @njit(cache=True)
 def _piece_project(x, xs, nt, ct):
-    """Closest point v of piece (nt, ct) to the point xs (Newton from the chord)."""
+    """Closest point v of piece (nt, ct) to the point xs (from the chord's).
+
+    Newton where the second derivative of the squared distance is positive,
+    Gauss-Newton (``Bt'.Bt'``) where it is not (see :func:`_pieces_closest`);
+    the stationary point must not be degenerate.
+    """
     b0, b1, _ = _chord(x, nt, ct)
     e = b1 - b0
     v = _clamp01(((xs - b0) @ e) / (e @ e))
-    for it in range(30):
+    for it in range(60):
         Bt, Bt1, Bt2 = _piece_eval(x, nt, ct, v)
         d = xs - Bt
         f = -(d @ Bt1)
-        h = Bt1 @ Bt1 - d @ Bt2
-        if h <= 0.0:
-            return False, v
-        dv = -f / h
+        g = Bt1 @ Bt1
+        h = g - d @ Bt2
+        dv = -f / h if h > 0.1 * g else -f / g
         if abs(dv) > 0.5:
             dv = 0.5 * dv / abs(dv)
         v += dv
         if v < -0.5 or v > 1.5:
             return False, v
-        if abs(dv) < 1e-14:
-            return True, v
-    return True, v
+        if abs(dv) < 1e-13:
+            return abs(h) > 1e-8 * g, v
+    return False, v
 
 
 @njit(cache=True)
