@@ -508,7 +508,13 @@ class Deployment:
         """Stage 4: the hub condition is removed; the case's friction; settle to equilibrium.
 
         Runs ``release_time_s``, then more of it while the kinetic energy is
-        above ``kinetic_energy_tol_mJ``, up to ``max_release_time_s``.
+        above ``kinetic_energy_tol_mJ`` or the static residual
+        (:meth:`DeviceSystem.equilibrium_residual`) above
+        ``equilibrium_residual_tol_N``, up to ``max_release_time_s``. Both are
+        needed: with the device's strong viscous regularization a device still
+        creeping towards its seat has little kinetic energy (measured on the
+        2 x 4 braid: 5e-9 mJ while the static residual was 6.7e-3 N and the
+        hub still moved 0.4 mm per pseudo-second).
         """
         p = self.p
         system = self.system
@@ -521,7 +527,11 @@ class Deployment:
         dt = p.release_time_s / 20
         rec = StageRecord(name="release", t_start=t_start)
         self._run_stage("release", self.t + p.release_time_s, dt, dt_initial=dt / 10, record=rec)
-        while system.kinetic_energy() > p.kinetic_energy_tol_mJ and self.t < t_start + p.max_release_time_s - 1e-12:
+        def settling() -> bool:
+            return (system.kinetic_energy() > p.kinetic_energy_tol_mJ
+                    or system.equilibrium_residual() > p.equilibrium_residual_tol_N)
+
+        while self.t < t_start + p.max_release_time_s - 1e-12 and settling():
             extra = min(p.release_time_s, t_start + p.max_release_time_s - self.t)
             self._run_stage("release", self.t + extra, dt, record=rec)
         self._finish(rec)
