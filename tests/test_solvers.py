@@ -313,6 +313,12 @@ def test_update_limiter_and_update_norm_cap_scale_every_update(comm):
                                                       max_update_norm=0.5 * np.sqrt(2 * comm.size)),
                           prefix="t_lim2_").solve()
     assert rep.converged, rep.summary()
+    u.x.array[:] = 3.0  # the limiter keeps the chosen line search (it used to switch it to basic silently)
+    s = NonlinearSolver(F, u, options=SolverOptions(atol=1e-12, max_iterations=30, line_search="bt"),
+                        prefix="t_lim3_", update_limiter=limiter)
+    assert s.snes.getLineSearch().getType() == "bt"
+    rep = s.solve()
+    assert rep.converged, rep.summary()
 
 
 @pytest.mark.mpi

@@ -330,7 +330,6 @@ class NonlinearSolver:
             del opts[f"{p}{k}"]
         self.snes.setFunction(self._residual_cb, self.b)
         if o.max_update_norm > 0 or o.break_cycles or self.update_limiter is not None:
-            self.snes.getLineSearch().setType("basic")
             cap = float(o.max_update_norm)
 
             def _precheck(_x, y):
