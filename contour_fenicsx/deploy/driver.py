@@ -488,7 +488,9 @@ class Deployment:
         s = self.schedule
         T = self.p.approach_time_s
         s.t["approach"] = (self.t, self.t + T)
+        self.system.use_predictor = self.p.approach_predictor
         self._run_stage("approach", self.t + T, self.p.axial_step_mm * 10 * T / s.approach_mm)
+        self.system.use_predictor = False
 
     def blooming(self) -> None:
         """Stage 3: sheath retraction while the hub follows the pusher's path (eq. 15)."""
@@ -499,6 +501,7 @@ class Deployment:
         self.system.use_predictor = self.p.blooming_predictor
         self._run_stage("blooming", self.t + T, self.p.axial_step_mm * T / travel,
                         dt_initial=0.1 * self.p.axial_step_mm * T / travel)
+        self.system.use_predictor = False
 
     def _release_laws(self) -> None:
         """The pole release's contact laws: the case's friction on wire-wire and wire-wall pairs."""
@@ -519,6 +522,9 @@ class Deployment:
         p = self.p
         system = self.system
         system.release_hub()
+        # Newton from the committed state: the last increment is the pusher's, a poor guess once the hub
+        # is free (and a run resumed from the blooming checkpoint must take the same path)
+        system.use_predictor = False
         self._release_laws()
         if self.case.added_damping:
             system.beam.set_damping(RayleighDamping(alpha_per_s=p.rayleigh_alpha_per_s * p.d1_damping_factor,

@@ -110,6 +110,11 @@ class DeploymentParameters:
         blooming_predictor: Start each Newton solve of the blooming from the
             last accepted increment scaled to the step
             (:meth:`~contour_fenicsx.deploy.system.DeviceSystem.predict`).
+        approach_predictor: The same for the approach, whose steps are one
+            rigid translation of device and catheter: from the committed
+            state the grip springs meet the hub's prescribed jump, and with
+            the cap on vertex translations per Newton iteration a 0.05 mm
+            step needs more than 12 iterations (the step is cut).
         forced_step_residual_N, forced_step_below_s: A step that Newton does
             not converge at step sizes below ``forced_step_below_s`` is
             accepted when its residual is at most ``forced_step_residual_N``
@@ -169,6 +174,7 @@ class DeploymentParameters:
     dt_min_s: float = 1e-7
     newton_line_search: str = "basic"
     blooming_predictor: bool = True
+    approach_predictor: bool = True
     pole_contact_ramp_mm: float = 1.0
     max_translation_update_wire_radii: float = 0.25
     newton_stagnation_atol_N: float = 1e-2
