@@ -117,3 +117,15 @@ def test_violent_release_with_damped_newmark_and_step_cuts(comm):
     assert any(r.cuts > 0 for r in records)
     E = model.strain_energy() + model.kinetic_energy()
     assert 0.7 * E0 < E <= E0 * (1 + 1e-6)  # numerical damping only removes energy
+
+
+def test_kinetic_energy_of_a_given_centreline_velocity(comm):
+    """1/2 rho A L |v|^2 for a uniform velocity given as values; the committed velocity is not touched."""
+    wm = curve_mesh(comm, straight_line([0, 0, 0], [L, 0, 0]), 10)
+    model = BeamModel(wm.mesh, SECTION, vertex_tags=wm.vertex_tags, dynamics=NewmarkParameters(),
+                      prefix="t_dyn_ke_")
+    n = model.v_n.x.array.reshape(-1, 6).shape[0]
+    v = np.tile([3.0, -1.0, 2.0], (n, 1))
+    expected = 0.5 * SECTION.rhoA_tonne_per_mm * L * 14.0
+    assert model.kinetic_energy(translation_velocity=v) == pytest.approx(expected, rel=1e-12)
+    assert model.kinetic_energy() == 0.0

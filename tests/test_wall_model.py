@@ -236,3 +236,6 @@ def test_mass_of_a_rigid_translation(comm, lumped):
     area = comm.allreduce(dolfinx.fem.assemble_scalar(one), op=MPI.SUM)
     p = m.parameters
     assert m.kinetic_energy() == pytest.approx(0.5 * p.density_tonne_mm3 * p.thickness_mm * area * 14.0, rel=1e-12)
+    # the same for a velocity given as values (here twice the committed one), the committed one untouched
+    assert m.kinetic_energy(velocity=2.0 * vel) == pytest.approx(4.0 * m.kinetic_energy(), rel=1e-12)
+    assert m.kinetic_energy() == pytest.approx(0.5 * p.density_tonne_mm3 * p.thickness_mm * area * 14.0, rel=1e-12)

@@ -997,12 +997,27 @@ class BeamModel:
         local = dolfinx.fem.assemble_scalar(self._energy_form)
         return self.comm.allreduce(local, op=MPI.SUM)
 
-    def kinetic_energy(self) -> float:
-        """Kinetic energy (N mm) of the committed velocities (dynamics only)."""
+    def kinetic_energy(self, *, translation_velocity: np.ndarray | None = None) -> float:
+        """Kinetic energy (N mm) of the committed velocities (dynamics only).
+
+        ``translation_velocity``: another velocity of the centreline,
+        ``(n_local_nodes, 3)`` in mm/s (for example an increment over its
+        step); its kinetic energy is the translational part ``1/2 rho A v.v``
+        (the rotational inertia of a wire is smaller by its radius squared).
+        """
         if self.dynamics is None:
             return 0.0
+        vec3 = lambda f: ufl.as_vector([f[i] for i in range(3)])  # noqa: E731
+        if translation_velocity is not None:
+            if getattr(self, "_kinetic_form_v", None) is None:
+                self._v_other = dolfinx.fem.Function(self.V, name="velocity")
+                v = vec3(self._v_other)
+                self._kinetic_form_v = dolfinx.fem.form(0.5 * self._rhoA * ufl.dot(v, v) * self.dx_inertia)
+            a = self._v_other.x.array.reshape(-1, 6)
+            a[:, :3] = translation_velocity
+            a[:, 3:] = 0.0
+            return self.comm.allreduce(dolfinx.fem.assemble_scalar(self._kinetic_form_v), op=MPI.SUM)
         if getattr(self, "_kinetic_form", None) is None:
-            vec3 = lambda f: ufl.as_vector([f[i] for i in range(3)])  # noqa: E731
             dens = fb.kinetic_energy_density(vec3(self.v_n), self._rhoA, self.W_n.function, self._rhoJ)
             self._kinetic_form = dolfinx.fem.form(dens * self.dx_inertia)
         return self.comm.allreduce(dolfinx.fem.assemble_scalar(self._kinetic_form), op=MPI.SUM)

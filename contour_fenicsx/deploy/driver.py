@@ -530,9 +530,9 @@ class Deployment:
             system.beam.set_damping(RayleighDamping(alpha_per_s=p.rayleigh_alpha_per_s * p.d1_damping_factor,
                                                     beta_s=p.rayleigh_beta_s))
         t_start = self.t
-        dt = p.release_time_s / 20
+        dt = p.release_time_s * p.release_max_step_fraction
         rec = StageRecord(name="release", t_start=t_start)
-        self._run_stage("release", self.t + p.release_time_s, dt, dt_initial=dt / 10, record=rec)
+        self._run_stage("release", self.t + p.release_time_s, dt, dt_initial=p.release_time_s / 200, record=rec)
         def settling() -> bool:
             return (system.kinetic_energy() > p.kinetic_energy_tol_mJ
                     or system.equilibrium_residual() > p.equilibrium_residual_tol_N)

@@ -81,6 +81,9 @@ class DeploymentParameters:
             (stage 0, part two).
         settle_time_s, approach_time_s, blooming_time_s,
             release_time_s: Stage durations (pseudo-seconds).
+        release_max_step_fraction: Largest step of the release as a fraction
+            of ``release_time_s`` (steps grow there while Newton converges
+            easily: the overdamped device creeps towards its seat).
         max_release_time_s: Longest final settling before the run counts as
             not in equilibrium.
         kinetic_energy_tol_mJ: Equilibrium threshold on the kinetic energy.
@@ -166,7 +169,8 @@ class DeploymentParameters:
     approach_time_s: float = 0.1
     blooming_time_s: float = 1.0
     release_time_s: float = 0.2
-    max_release_time_s: float = 2.0
+    max_release_time_s: float = 10.0
+    release_max_step_fraction: float = 0.5
     kinetic_energy_tol_mJ: float = 1e-8
     equilibrium_residual_tol_N: float = 5e-3
     newton_rtol: float = 1e-4
@@ -189,6 +193,9 @@ class DeploymentParameters:
             raise InputError(f"wires_per_layer must be an integer in [4, 200], got {self.wires_per_layer!r}")
         if self.friction not in FRICTION_CASES:
             raise InputError(f"friction must be one of {', '.join(FRICTION_CASES)}, got {self.friction!r}")
+        if not (0.0 < self.release_max_step_fraction <= 1.0):
+            raise InputError("release_max_step_fraction must lie in (0, 1], got "
+                             f"{self.release_max_step_fraction!r}")
         positive = ("max_element_length_mm", "proximal_zone_half_angle_deg", "catheter_radius_mm", "catheter_wall_mm",
                     "rayleigh_alpha_per_s", "d1_damping_factor", "wire_wire_penalty_scale", "catheter_penalty_scale", "wall_penalty_scale",
                     "max_penetration_wire_radii", "axial_step_mm", "crimp_time_s", "crimp_settle_time_s",

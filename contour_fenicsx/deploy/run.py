@@ -25,7 +25,7 @@ PARAMETERS_FILE = "parameters.json"
 #: Parameters that only the pole release uses: a run resumed before the release may change them (the
 #: paper's friction study: one blooming, then the release under each friction case).
 RELEASE_ONLY = frozenset({"friction", "d1_damping_factor", "release_time_s", "max_release_time_s",
-                          "kinetic_energy_tol_mJ", "equilibrium_residual_tol_N"})
+                          "release_max_step_fraction", "kinetic_energy_tol_mJ", "equilibrium_residual_tol_N"})
 
 
 def parse_overrides(items: list[str]) -> dict:

@@ -365,10 +365,25 @@ class DeviceSystem:
         return np.asarray(vals[0], dtype=float)
 
     def kinetic_energy(self) -> float:
-        """Kinetic energy of the device and the wall (N mm = mJ), committed velocities."""
-        e = self.beam.kinetic_energy()
+        """Kinetic energy of the device and the wall (N mm = mJ) at the mean velocities of the last step.
+
+        The mean velocity of a step is its increment over its length. The
+        Newmark velocity of an implicit step is not a measure of rest: with
+        steps far longer than the wires' periods it alternates in sign from
+        step to step and decays only by ``rho_inf`` (0.9) per step (measured
+        on the 2 x 4 release with friction: 1.2e-8 mJ while the hub moved
+        5 um in the whole release). Before the first step: the committed
+        (Newmark) velocities.
+        """
+        inc = self._last_increment
+        if inc is None:
+            e = self.beam.kinetic_energy()
+            if self.wall is not None:
+                e += self.wall.kinetic_energy()
+            return e
+        e = self.beam.kinetic_energy(translation_velocity=inc["u"] / inc["dt"])
         if self.wall is not None:
-            e += self.wall.kinetic_energy()
+            e += self.wall.kinetic_energy(velocity=self.wall.displacement_values(inc["wall"]) / inc["dt"])
         return e
 
     def equilibrium_residual(self) -> float:

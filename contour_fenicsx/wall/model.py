@@ -663,9 +663,26 @@ class WallModel:
         b.destroy()
         return out
 
-    def kinetic_energy(self) -> float:
-        """Kinetic energy (N mm) of the committed velocity."""
-        return self._assemble_scalar(self.kinetic_energy_form)
+    def displacement_values(self, values: np.ndarray) -> np.ndarray:
+        """The displacement part of an array on the wall's space (``U.x.array`` layout)."""
+        return values[self._u_map]
+
+    def kinetic_energy(self, *, velocity: np.ndarray | None = None) -> float:
+        """Kinetic energy (N mm) of the committed velocity, or of ``velocity``.
+
+        ``velocity``: values on the displacement space (``U.x.array[u_map]``
+        layout, mm/s), for example an increment over its step.
+        """
+        if velocity is None:
+            return self._assemble_scalar(self.kinetic_energy_form)
+        if getattr(self, "_fn_v_other", None) is None:
+            self._fn_v_other = dolfinx.fem.Function(self.V_u, name="velocity")
+            k = self.constants
+            dx_mass = self._measures()[-1]
+            self._kinetic_form_v = 0.5 * k["density"] * k["thickness"] * ufl.dot(
+                self._fn_v_other, self._fn_v_other) * dx_mass
+        self._fn_v_other.x.array[:] = velocity
+        return self._assemble_scalar(self._kinetic_form_v)
 
     # -- solving ------------------------------------------------------------------------------
     def solver(self, *, dynamic: bool = False, options: SolverOptions | None = None) -> NonlinearSolver:
