@@ -7,20 +7,23 @@ Fast (CI, serially and under ``mpiexec -n 2``): the stages up to the approach (`
 approach``: crimp into the catheter, settling, approach to the release height) with their outputs and
 checkpoints, resuming reproduces the approach, and the rules of ``--resume``; bad input.
 
-Slow (``tools/test --all``, serial): the whole deployment, which must end inside the sac, at rest
-(kinetic energy and static residual below the thresholds that ``metrics.json`` states), with its largest
-penetration below half a wire radius; resuming from the blooming checkpoint reproduces the final state;
-the pole release under the friction cases. These are marked ``xfail``: in this version the pole release
-of this braid stops with Newton cycling above the forced-step threshold or a crossing at the penetration
-bound (docs/deploy.md, "Measured deployments"). They are not marked ``mpi`` yet: a failing deployment
-through the command line aborts every rank (by design of the CLI), which would end the MPI run.
+Slow (``tools/test --all``; serially and under ``mpiexec -n 2``): the whole deployment, which must end
+inside the sac, at rest (kinetic energy and static residual below the thresholds that ``metrics.json``
+states), with its largest penetration below half a wire radius; resuming from the blooming checkpoint
+reproduces the final state; under ``mpiexec -n 2`` the two-rank run agrees with a one-rank run of the same
+command (run by rank 0 in a child process) within stated tolerances. Serially also the pole release under
+each friction case of the paper from one blooming. A failing deployment through the command line aborts
+every rank under MPI (by design of the CLI), so a failure there ends the MPI run with the diagnostic.
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -144,9 +147,8 @@ def test_resuming_reproduces_the_approach_and_follows_the_rules(staged, capsys):
         assert _deploy(again, anatomy, "--resume", "--stop-after", "approach", "--friction", "r")["friction"] == "r"
 
 
-#: The whole deployment: slow, and expected to fail in this version (see the module docstring).
-FULL = [pytest.mark.slow, pytest.mark.xfail(reason="the pole release does not converge yet (docs/deploy.md)",
-                                            strict=False)]
+#: The whole deployment (slow; serially and under MPI).
+FULL = [pytest.mark.slow, pytest.mark.mpi]
 
 
 @pytest.fixture(scope="module")
@@ -224,6 +226,41 @@ def test_resume_from_the_blooming_checkpoint_reproduces_the_final_state(deployed
     assert m2["stages"]["blooming"] == m["stages"]["blooming"]
 
 
+#: Two ranks against one: the same deployment takes another path through its forced steps and step cuts
+#: (sums in another order), so its final state agrees within these tolerances, not to the digit.
+PARALLEL_TOLERANCE = {"u_tip_final_mm": 0.1, "hub_height_above_neck_mm": 0.1, "eta_cov": 0.25}
+PARALLEL_RTOL_CONTACT = 0.3
+
+
+def _serial_environment() -> dict:
+    """The environment without the MPI launcher's variables (a child started from one rank runs alone)."""
+    launcher = ("PMI_", "PMIX_", "MPIR_", "HYDRA_", "MPICH_", "OMPI_", "I_MPI_")
+    return {k: v for k, v in os.environ.items() if not k.startswith(launcher)}
+
+
+@FULL[0]
+@FULL[1]
+def test_two_ranks_agree_with_one_rank_within_tolerance(deployed):
+    comm, root, anatomy, out, m = deployed
+    if comm.size == 1:
+        pytest.skip("compares a run under mpiexec with a one-rank run")
+    ref = None
+    if comm.rank == 0:
+        cli = Path(sys.executable).with_name("contour-fenicsx")
+        cmd = [str(cli), "deploy", "--anatomy", str(anatomy), *ARGS, "--out", str(root / "serial")]
+        proc = subprocess.run(cmd, env=_serial_environment(), capture_output=True, text=True, timeout=3 * 3600)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        ref = json.loads((root / "serial" / "metrics.json").read_text())
+    ref = comm.bcast(ref, root=0)
+    assert ref["ranks"] == 1 and m["ranks"] == comm.size
+    assert ref["in_equilibrium"] and m["in_equilibrium"]
+    for key, tol in PARALLEL_TOLERANCE.items():
+        assert abs(m[key] - ref[key]) <= tol, (key, m[key], ref[key])
+    assert m["A_contact_final_mm2"] == pytest.approx(ref["A_contact_final_mm2"], rel=PARALLEL_RTOL_CONTACT)
+    assert abs(m["device_extent"]["fraction_above_neck"] - ref["device_extent"]["fraction_above_neck"]) < 0.05
+    assert m["device_extent"]["points_outside_lumen"] == ref["device_extent"]["points_outside_lumen"] == 0
+
+
 def _release_again(root: Path, out: Path, anatomy: Path, name: str, friction: str) -> dict:
     comm = MPI.COMM_WORLD
     again = root / name
@@ -236,12 +273,10 @@ def _release_again(root: Path, out: Path, anatomy: Path, name: str, friction: st
 
 
 @pytest.mark.parametrize("case", ["p1", "p1d1", "p3d1", "p5d1", "r"])
-@FULL[0]
-@FULL[1]
+@pytest.mark.slow
 def test_the_pole_release_runs_under_each_friction_case_from_one_blooming(deployed, case):
-    """The paper's friction study: the release alone is repeated from the blooming checkpoint (slow: with
-    mu >= 1 Newton rarely converges in the release and most steps are forced; the fixture's frictionless
-    release is the fast variant)."""
+    """The paper's friction study: the release alone is repeated from the blooming checkpoint (serial only:
+    five more releases; the fixture's frictionless release is the variant that also runs under MPI)."""
     comm, root, anatomy, out, m = deployed
     mc = _release_again(root, out, anatomy, f"friction-{case}", case)
     assert mc["friction"] == case and mc["stages"]["blooming"] == m["stages"]["blooming"]
