@@ -493,15 +493,30 @@ class Deployment:
         self.system.use_predictor = False
 
     def blooming(self) -> None:
-        """Stage 3: sheath retraction while the hub follows the pusher's path (eq. 15)."""
+        """Stage 3: sheath retraction while the hub follows the pusher's path (eq. 15), then a hold.
+
+        After the path the hub stays held at its final position for
+        ``hold_time_s``, so that the pole release starts from a device at
+        rest rather than one still driven (measured: a two-rank blooming
+        ended with a static residual of 1.55 N, and the release's first step
+        failed at every step size).
+        """
         s = self.schedule
         T = self.p.blooming_time_s
         s.t["blooming"] = (self.t, self.t + T)
         travel = abs(s.blooming_hub_mm - s.blooming_tip_mm)  # tip travel relative to the device
         self.system.use_predictor = self.p.blooming_predictor
+        rec = StageRecord(name="blooming", t_start=self.t)
         self._run_stage("blooming", self.t + T, self.p.axial_step_mm * T / travel,
-                        dt_initial=0.1 * self.p.axial_step_mm * T / travel)
+                        dt_initial=0.1 * self.p.axial_step_mm * T / travel, record=rec)
         self.system.use_predictor = False
+        if self.p.hold_time_s > 0:
+            # the pusher stops at its final position; the device comes to rest with the hub held
+            H = self.p.hold_time_s
+            self._run_stage("blooming", self.t + H, 0.25 * H, dt_initial=0.005 * H, record=rec)
+            self.log.info("deploy blooming: held %.3g s at the final pusher position, static residual %.2e N",
+                          H, self.system.equilibrium_residual())
+        self._finish(rec)
 
     def _release_laws(self) -> None:
         """The pole release's contact laws: the case's friction on wire-wire and wire-wall pairs."""

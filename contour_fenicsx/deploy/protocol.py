@@ -81,6 +81,9 @@ class DeploymentParameters:
             (stage 0, part two).
         settle_time_s, approach_time_s, blooming_time_s,
             release_time_s: Stage durations (pseudo-seconds).
+        hold_time_s: At the end of the blooming the pusher stops and the
+            device comes to rest with the hub held for this long, before the
+            pole release (0: release at once).
         release_max_step_fraction: Largest step of the release as a fraction
             of ``release_time_s`` (steps grow there while Newton converges
             easily: the overdamped device creeps towards its seat).
@@ -169,6 +172,7 @@ class DeploymentParameters:
     approach_time_s: float = 0.1
     blooming_time_s: float = 1.0
     release_time_s: float = 0.2
+    hold_time_s: float = 0.2
     max_release_time_s: float = 10.0
     release_max_step_fraction: float = 0.5
     kinetic_energy_tol_mJ: float = 1e-8
@@ -193,6 +197,8 @@ class DeploymentParameters:
             raise InputError(f"wires_per_layer must be an integer in [4, 200], got {self.wires_per_layer!r}")
         if self.friction not in FRICTION_CASES:
             raise InputError(f"friction must be one of {', '.join(FRICTION_CASES)}, got {self.friction!r}")
+        if not (self.hold_time_s >= 0.0):
+            raise InputError(f"hold_time_s must be >= 0, got {self.hold_time_s!r}")
         if not (0.0 < self.release_max_step_fraction <= 1.0):
             raise InputError("release_max_step_fraction must lie in (0, 1], got "
                              f"{self.release_max_step_fraction!r}")
