@@ -1,7 +1,7 @@
 """The staged deployment (issue 7) of a reduced braid into a sphere-on-tube aneurysm, through the CLI.
 
 2 x 4 wires into a sphere of radius 3 mm on a tube of radius 1.5 mm (a terminal aneurysm: the catheter
-runs along the tube), release height 1 mm.
+runs along the tube), release height 1 mm, pole release with friction mu = 1 (p1).
 
 Fast (CI, serially and under ``mpiexec -n 2``): the stages up to the approach (``--stop-after
 approach``: crimp into the catheter, settling, approach to the release height) with their outputs and
@@ -37,7 +37,7 @@ from contour_fenicsx.meshes.anatomy import generate_sphere_on_tube
 SPHERE_R, TUBE_R, TUBE_L = 3.0, 1.5, 5.0
 #: The reduced deployment of the tests (the quick preset with 2 x 4 wires and these changes).
 TEST_SETTINGS = ["crimp_settle_time_s=0.0005"]
-ARGS = ["--preset", "quick", "--wires-per-layer", "4", "--release-height", "1.0", "--friction", "p0"] + \
+ARGS = ["--preset", "quick", "--wires-per-layer", "4", "--release-height", "1.0", "--friction", "p1"] + \
     [a for s in TEST_SETTINGS for a in ("--set", s)]
 
 
@@ -132,7 +132,7 @@ def test_resuming_reproduces_the_approach_and_follows_the_rules(staged, capsys):
     from contour_fenicsx.errors import InputError
 
     ck = again / "checkpoints"
-    base = dict(wires_per_layer=4, release_height_mm=1.0, friction="p0", crimp_settle_time_s=0.0005)
+    base = dict(wires_per_layer=4, release_height_mm=1.0, friction="p1", crimp_settle_time_s=0.0005)
     with pytest.raises(InputError, match="release_height_mm"):
         _prepare_checkpoints(ck, preset("quick", **dict(base, release_height_mm=1.5)), resume=True, comm=comm)
     _prepare_checkpoints(ck, preset("quick", **dict(base, friction="r")), resume=True, comm=comm)
@@ -272,11 +272,14 @@ def _release_again(root: Path, out: Path, anatomy: Path, name: str, friction: st
     return _deploy(again, anatomy, "--resume", "--friction", friction)
 
 
-@pytest.mark.parametrize("case", ["p1", "p1d1", "p3d1", "p5d1", "r"])
+@pytest.mark.parametrize("case", ["p0", "p1d1", "p3d1", "p5d1", "r"])
 @pytest.mark.slow
 def test_the_pole_release_runs_under_each_friction_case_from_one_blooming(deployed, case):
     """The paper's friction study: the release alone is repeated from the blooming checkpoint (serial only:
-    five more releases; the fixture's frictionless release is the variant that also runs under MPI)."""
+    five more releases; the fixture's release with mu = 1 (p1) is the variant that also runs under MPI).
+    Without friction (p0) the released device has sliding modes of almost no stiffness and creeps to its
+    seat over seconds of pseudo-time; under two ranks it did not get below the residual threshold within
+    max_release_time_s (measured: 7.5e-3 N after 10 s), which is why the MPI variant uses p1."""
     comm, root, anatomy, out, m = deployed
     mc = _release_again(root, out, anatomy, f"friction-{case}", case)
     assert mc["friction"] == case and mc["stages"]["blooming"] == m["stages"]["blooming"]
