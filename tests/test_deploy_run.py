@@ -147,8 +147,9 @@ def test_resuming_reproduces_the_approach_and_follows_the_rules(staged, capsys):
         assert _deploy(again, anatomy, "--resume", "--stop-after", "approach", "--friction", "r")["friction"] == "r"
 
 
-#: The whole deployment (slow; serially and under MPI).
-FULL = [pytest.mark.slow, pytest.mark.mpi]
+#: The whole deployment (slow; serially and under MPI). Its fixture and the one-rank reference run of the
+#: two-rank comparison take longer than the suite's default per-test timeout.
+FULL = [pytest.mark.slow, pytest.mark.mpi, pytest.mark.timeout(5400)]
 
 
 @pytest.fixture(scope="module")
@@ -159,6 +160,7 @@ def deployed(tmp_path_factory):
 
 @FULL[0]
 @FULL[1]
+@FULL[2]
 def test_the_device_ends_in_the_sac_at_rest_without_deep_penetration(deployed):
     comm, root, anatomy, out, m = deployed
     r_wire = 0.015
@@ -185,6 +187,7 @@ def test_the_device_ends_in_the_sac_at_rest_without_deep_penetration(deployed):
 
 @FULL[0]
 @FULL[1]
+@FULL[2]
 def test_outputs_history_and_checkpoints(deployed):
     comm, root, anatomy, out, m = deployed
     rows = _output_files_and_history(out)
@@ -209,6 +212,7 @@ def test_outputs_history_and_checkpoints(deployed):
 
 @FULL[0]
 @FULL[1]
+@FULL[2]
 def test_resume_from_the_blooming_checkpoint_reproduces_the_final_state(deployed):
     comm, root, anatomy, out, m = deployed
     again = root / "resumed"
@@ -247,6 +251,7 @@ def _serial_environment() -> dict:
 
 @FULL[0]
 @FULL[1]
+@FULL[2]
 def test_two_ranks_agree_with_one_rank_within_tolerance(deployed):
     comm, root, anatomy, out, m = deployed
     if comm.size == 1:
@@ -281,6 +286,7 @@ def _release_again(root: Path, out: Path, anatomy: Path, name: str, friction: st
 
 @pytest.mark.parametrize("case", ["p0", "p1d1", "p3d1", "p5d1", "r"])
 @pytest.mark.slow
+@FULL[2]
 def test_the_pole_release_runs_under_each_friction_case_from_one_blooming(deployed, case):
     """The paper's friction study: the release alone is repeated from the blooming checkpoint (serial only:
     five more releases; the fixture's release with mu = 1 (p1) is the variant that also runs under MPI).
