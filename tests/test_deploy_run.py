@@ -7,13 +7,14 @@ Fast (CI, serially and under ``mpiexec -n 2``): the stages up to the approach (`
 approach``: crimp into the catheter, settling, approach to the release height) with their outputs and
 checkpoints, resuming reproduces the approach, and the rules of ``--resume``; bad input.
 
-Slow (``tools/test --all``; serially and under ``mpiexec -n 2``): the whole deployment, which must end
-inside the sac, at rest (kinetic energy and static residual below the thresholds that ``metrics.json``
-states), with its largest penetration below half a wire radius; resuming from the blooming checkpoint
-reproduces the final state; under ``mpiexec -n 2`` the two-rank run agrees with a one-rank run of the same
-command (run by rank 0 in a child process) within stated tolerances. Serially also the pole release under
-each friction case of the paper from one blooming. A failing deployment through the command line aborts
-every rank under MPI (by design of the CLI), so a failure there ends the MPI run with the diagnostic.
+Slow (``tools/test --all``): serially, the whole deployment, which must end inside the sac, at rest
+(kinetic energy and static residual below the thresholds that ``metrics.json`` states), with its largest
+penetration below half a wire radius; resuming from the blooming checkpoint reproduces the final state;
+the pole release under each friction case of the paper from one blooming. Under ``mpiexec -n 2``: the
+two-rank deployment agrees with a one-rank run of the same command (run by rank 0 in a child process)
+within stated tolerances. A failing deployment through the command line aborts every rank under MPI (by
+design of the CLI), so a failure there ends the MPI run with the diagnostic; one of three two-rank runs
+measured so far stopped at the first step of the pole release (docs/deploy.md, "What remains").
 """
 
 from __future__ import annotations
@@ -147,9 +148,12 @@ def test_resuming_reproduces_the_approach_and_follows_the_rules(staged, capsys):
         assert _deploy(again, anatomy, "--resume", "--stop-after", "approach", "--friction", "r")["friction"] == "r"
 
 
-#: The whole deployment (slow; serially and under MPI). Its fixture and the one-rank reference run of the
-#: two-rank comparison take longer than the suite's default per-test timeout.
-FULL = [pytest.mark.slow, pytest.mark.mpi, pytest.mark.timeout(5400)]
+#: The whole deployment (slow). Its fixture and the one-rank reference run of the two-rank comparison take
+#: longer than the suite's default per-test timeout. Under MPI only the comparison runs (marked ``mpi``):
+#: one of three two-rank runs measured so far stopped at the first step of the pole release (a hub
+#: reaction of 4.4 N released at once, docs/deploy.md), and a failing deployment through the command line
+#: aborts every rank, so the checks of one run are not repeated there.
+FULL = [pytest.mark.slow, pytest.mark.timeout(5400)]
 
 
 @pytest.fixture(scope="module")
@@ -160,7 +164,6 @@ def deployed(tmp_path_factory):
 
 @FULL[0]
 @FULL[1]
-@FULL[2]
 def test_the_device_ends_in_the_sac_at_rest_without_deep_penetration(deployed):
     comm, root, anatomy, out, m = deployed
     r_wire = 0.015
@@ -187,7 +190,6 @@ def test_the_device_ends_in_the_sac_at_rest_without_deep_penetration(deployed):
 
 @FULL[0]
 @FULL[1]
-@FULL[2]
 def test_outputs_history_and_checkpoints(deployed):
     comm, root, anatomy, out, m = deployed
     rows = _output_files_and_history(out)
@@ -212,7 +214,6 @@ def test_outputs_history_and_checkpoints(deployed):
 
 @FULL[0]
 @FULL[1]
-@FULL[2]
 def test_resume_from_the_blooming_checkpoint_reproduces_the_final_state(deployed):
     comm, root, anatomy, out, m = deployed
     again = root / "resumed"
@@ -251,9 +252,9 @@ def _serial_environment() -> dict:
     return {k: v for k, v in os.environ.items() if not k.startswith(launcher)}
 
 
-@FULL[0]
-@FULL[1]
-@FULL[2]
+@pytest.mark.slow
+@pytest.mark.mpi
+@pytest.mark.timeout(5400)
 def test_two_ranks_agree_with_one_rank_within_tolerance(deployed):
     comm, root, anatomy, out, m = deployed
     if comm.size == 1:
@@ -289,7 +290,7 @@ def _release_again(root: Path, out: Path, anatomy: Path, name: str, friction: st
 
 @pytest.mark.parametrize("case", ["p0", "p1d1", "p3d1", "p5d1", "r"])
 @pytest.mark.slow
-@FULL[2]
+@FULL[1]
 def test_the_pole_release_runs_under_each_friction_case_from_one_blooming(deployed, case):
     """The paper's friction study: the release alone is repeated from the blooming checkpoint (serial only:
     five more releases; the fixture's release with mu = 1 (p1) is the variant that also runs under MPI).
