@@ -68,6 +68,17 @@ def _fresh_run(tmp_path_factory, name: str, *extra: str):
     return comm, root, anatomy, out, _deploy(out, anatomy, *extra)
 
 
+def _copy_before(out: Path, again: Path, stage: str) -> Path:
+    """A copy of a run's folder without the checkpoint of ``stage`` (so ``--resume`` runs it again)."""
+    comm = MPI.COMM_WORLD
+    if comm.rank == 0:
+        shutil.copytree(out, again)
+        for f in (again / "checkpoints").glob(f"{stage}*"):
+            f.unlink()
+    comm.barrier()
+    return again
+
+
 @pytest.fixture(scope="module")
 def staged(tmp_path_factory):
     """Crimp, settle and approach (the fast variant of the whole deployment)."""
@@ -116,12 +127,7 @@ def test_resuming_reproduces_the_approach_and_follows_the_rules(staged, capsys):
     from contour_fenicsx.cli import main
 
     comm, root, anatomy, out, m = staged
-    again = root / "resumed"
-    if comm.rank == 0:
-        shutil.copytree(out, again)
-        for f in (again / "checkpoints").glob("approach*"):
-            f.unlink()
-    comm.barrier()
+    again = _copy_before(out, root / "resumed", "approach")
     m2 = _deploy(again, anatomy, "--resume", "--stop-after", "approach")
     assert m2["resumed"] is True and m2["stages"]["settle"] == m["stages"]["settle"]
     for key in ("u_tip_final_mm", "max_penetration_mm", "hub_height_above_neck_mm", "kinetic_energy_final"):
@@ -216,12 +222,7 @@ def test_outputs_history_and_checkpoints(deployed):
 @FULL[1]
 def test_resume_from_the_blooming_checkpoint_reproduces_the_final_state(deployed):
     comm, root, anatomy, out, m = deployed
-    again = root / "resumed"
-    if comm.rank == 0:
-        shutil.copytree(out, again)
-        for f in (again / "checkpoints").glob("release*"):
-            f.unlink()
-    comm.barrier()
+    again = _copy_before(out, root / "resumed", "release")
     m2 = _deploy(again, anatomy, "--resume")
     assert m2["resumed"] is True
     # one rank: to the digit. Two ranks: off-rank contributions are summed in the order they arrive, so sums
@@ -278,14 +279,7 @@ def test_two_ranks_agree_with_one_rank_within_tolerance(deployed):
 
 
 def _release_again(root: Path, out: Path, anatomy: Path, name: str, friction: str) -> dict:
-    comm = MPI.COMM_WORLD
-    again = root / name
-    if comm.rank == 0:
-        shutil.copytree(out, again)
-        for f in (again / "checkpoints").glob("release*"):
-            f.unlink()
-    comm.barrier()
-    return _deploy(again, anatomy, "--resume", "--friction", friction)
+    return _deploy(_copy_before(out, root / name, "release"), anatomy, "--resume", "--friction", friction)
 
 
 @pytest.mark.parametrize("case", ["p0", "p1d1", "p3d1", "p5d1", "r"])
