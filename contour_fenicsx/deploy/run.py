@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 from contour_fenicsx.errors import InputError
+from contour_fenicsx.io.results import atomic_write_json
 from contour_fenicsx.log import get_logger
 
 #: File in the checkpoint folder with the parameters the checkpoints were written with.
@@ -92,12 +93,12 @@ def _prepare_checkpoints(folder: Path, params, *, resume: bool, comm) -> None:
                                 "no checkpoint: delete checkpoints/release.* to rerun it)"
                                 if set(diff) <= RELEASE_ONLY else ""))
                 elif diff:
-                    saved.write_text(json.dumps(new, indent=1))
+                    atomic_write_json(saved, new)
         else:
             if folder.exists():
                 shutil.rmtree(folder)
             folder.mkdir(parents=True)
-            saved.write_text(json.dumps(params.as_dict(), indent=1))
+            atomic_write_json(saved, params.as_dict())
     error = comm.bcast(error, root=0)
     if error:
         raise InputError(error)
