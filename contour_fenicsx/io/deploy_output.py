@@ -68,7 +68,7 @@ class DeploymentOutput:
         self.comm.barrier()
         return p
 
-    def _writer(self, name: str, mesh, fields):
+    def _writer(self, name: str, fields):
         if name not in self._writers:
             path = self.out.file(f"{name}.bp")
             self._writers[name] = dolfinx.io.VTXWriter(self.comm, str(path), fields, engine="BP4")
@@ -86,13 +86,13 @@ class DeploymentOutput:
                 raise RuntimeError("device output space does not share the beam's node numbering")
         u = self._fields[name]
         u.x.array.reshape(-1, 3)[:] = beam.w.x.array.reshape(-1, 6)[:, :3]
-        self._writer(name, beam.mesh, [u]).write(float(t))
+        self._writer(name, [u]).write(float(t))
         if wall is not None:
             if "wall" not in self._fields:
                 self._fields["wall"] = dolfinx.fem.Function(wall.V_u, name="displacement")
             w = self._fields["wall"]
-            w.x.array[:] = wall.U.x.array[wall._u_map]
-            self._writer("wall", wall.mesh, [w]).write(float(t))
+            w.x.array[:] = wall.displacement_values(wall.U.x.array)
+            self._writer("wall", [w]).write(float(t))
 
     def close(self) -> None:
         """Close the VTX writers (collective)."""
