@@ -333,3 +333,28 @@ def test_stagnation_below_its_tolerance_counts_as_converged(comm):
     rep = NonlinearSolver(F, u, options=SolverOptions(atol=1e-12, max_iterations=20, stagnation_atol=1.0),
                           prefix="t_stag1_").solve()
     assert rep.converged and rep.reason_name == "CONVERGED_ITS" and rep.iterations == 3
+
+
+@pytest.mark.mpi
+def test_extra_iterations_go_on_only_while_the_residual_keeps_falling(comm):
+    """F(u) = u with every update scaled by a limiter: the residual falls by (1 - scale) per iteration.
+    Halved updates need 20 iterations for rtol 1e-6: they fail at max_iterations 12, converge with extra
+    iterations; updates scaled by 0.1 fall too slowly (0.9 per iteration) to be given extra ones."""
+    mesh = dolfinx.mesh.create_unit_interval(comm, 2)
+    V = dolfinx.fem.functionspace(mesh, ("DG", 0))
+    u = dolfinx.fem.Function(V)
+    F = u * ufl.TestFunction(V) * ufl.dx
+    R = PETSc.SNES.ConvergedReason
+    results = {}
+    for name, scale, extra in (("plain", 0.5, 0), ("extra", 0.5, 12), ("slow", 0.1, 12)):
+        u.x.array[:] = 5.0
+        opts = SolverOptions(atol=1e-14, rtol=1e-6, max_iterations=12, extra_iterations=extra)
+        rep = NonlinearSolver(F, u, options=opts, prefix=f"t_extra_{name}_",
+                              update_limiter=lambda y, s=scale: s).solve()
+        results[name] = rep
+    assert not results["plain"].converged and results["plain"].reason == R.DIVERGED_MAX_IT
+    assert results["plain"].iterations == 12
+    assert results["extra"].converged and results["extra"].iterations == 20, results["extra"].summary()
+    assert not results["slow"].converged and results["slow"].iterations == 12
+    with pytest.raises(Exception, match="extra_iterations"):
+        SolverOptions(extra_iterations=-1)

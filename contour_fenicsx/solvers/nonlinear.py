@@ -117,6 +117,17 @@ class SolverOptions:
         divergence_tolerance: If > 0, a solve stops as diverged as soon as
             the residual exceeds this multiple of the first residual (the
             caller cuts the step instead of iterating on garbage).
+        extra_iterations: Up to this many iterations beyond
+            ``max_iterations`` for a solve that is still converging: past
+            ``max_iterations`` an iterate may go on while its residual is
+            below ``extra_progress`` times the residual four iterations
+            before. With a cap on the update per iteration (a limiter)
+            Newton converges linearly while the cap is active, and a step
+            cut after ``max_iterations`` throws away iterations that were
+            about to converge (measured in the blooming of the 2 x 12 braid
+            on Case I: residuals falling by a third per iteration when the
+            limit was reached). 0: off.
+        extra_progress: See ``extra_iterations``.
         matrix_type: ``"aij"`` (default) or ``"baij"``: a blocked matrix with
             the block size of the unknown's space, assembled from the single
             Jacobian form (faster insertion and factorization for vector
@@ -136,6 +147,8 @@ class SolverOptions:
     stagnation_atol: float = 0.0
     break_cycles: bool = False
     divergence_tolerance: float = 0.0
+    extra_iterations: int = 0
+    extra_progress: float = 0.5
     matrix_type: str = "aij"
     petsc_options: dict = field(default_factory=dict)
 
@@ -148,6 +161,9 @@ class SolverOptions:
             raise InputError(f"matrix_type must be 'aij' or 'baij', got {self.matrix_type!r}")
         if self.max_iterations < 1:
             raise InputError(f"max_iterations must be >= 1, got {self.max_iterations}")
+        if self.extra_iterations < 0 or not (0.0 < self.extra_progress < 1.0):
+            raise InputError("extra_iterations must be >= 0 and extra_progress in (0, 1), got "
+                             f"{self.extra_iterations!r}, {self.extra_progress!r}")
         if not (self.atol >= 0 and self.rtol >= 0 and self.stol >= 0 and self.update_atol >= 0
                 and self.stagnation_atol >= 0):
             raise InputError("atol, rtol, stol, update_atol and stagnation_atol must be >= 0")
@@ -299,12 +315,12 @@ class NonlinearSolver:
         settings = {
             "snes_type": "newtonls",
             "snes_linesearch_type": o.line_search,
-            "snes_max_it": o.max_iterations,
+            "snes_max_it": o.max_iterations + o.extra_iterations,
             "snes_atol": o.atol,
             "snes_rtol": o.rtol,
             "snes_stol": o.stol,
             "snes_divergence_tolerance": o.divergence_tolerance if o.divergence_tolerance > 0 else 1e20,
-            "snes_max_funcs": 10 * o.max_iterations + 10,
+            "snes_max_funcs": 10 * (o.max_iterations + o.extra_iterations) + 10,
             "snes_error_if_not_converged": False,
         }
         parallel = self.comm.size > 1
@@ -348,7 +364,8 @@ class NonlinearSolver:
                         self.limited_updates += 1
 
             self.snes.setLineSearchPreCheck(_precheck)
-        if o.update_atol > 0 or o.divergence_tolerance > 0 or o.stagnation_atol > 0 or o.break_cycles:
+        if (o.update_atol > 0 or o.divergence_tolerance > 0 or o.stagnation_atol > 0 or o.break_cycles
+                or o.extra_iterations > 0):
             self.snes.setConvergenceTest(self._convergence_test)
         self.snes.setConvergenceHistory(reset=True)
 
@@ -376,7 +393,9 @@ class NonlinearSolver:
             return R.CONVERGED_ITS
         if it > 0 and o.divergence_tolerance > 0 and fnorm > o.divergence_tolerance * self._fnorm0:
             return R.DIVERGED_DTOL
-        if it >= o.max_iterations:
+        if it >= o.max_iterations + o.extra_iterations:
+            return R.DIVERGED_MAX_IT
+        if it >= o.max_iterations and not (len(self._fnorms) > 4 and fnorm < o.extra_progress * self._fnorms[-5]):
             return R.DIVERGED_MAX_IT
         return R.CONVERGED_ITERATING
 
