@@ -227,7 +227,8 @@ class Deployment:
         o = DeviceSystem.options_for(beam)
         return dataclasses.replace(o, atol=self.p.newton_atol_N, rtol=self.p.newton_rtol,
                                    line_search=self.p.newton_line_search,
-                                   stagnation_atol=self.p.newton_stagnation_atol_N, break_cycles=True)
+                                   stagnation_atol=self.p.newton_stagnation_atol_N, break_cycles=True,
+                                   extra_iterations=self.p.newton_extra_iterations)
 
     @staticmethod
     def _free_model_solvers(model) -> None:
@@ -518,6 +519,13 @@ class Deployment:
                           H, self.system.equilibrium_residual())
         self._finish(rec)
 
+    def _release_hub(self, *, t: float | None = None) -> None:
+        """Let the pusher go of the hub from time ``t`` (default: now), gradually over ``hub_release_time_s``."""
+        p = self.p
+        t = self.t if t is None else t
+        self.schedule.t["release"] = (t, t + p.hub_release_time_s)
+        self.system.release_hub(t=t, fade_time_s=p.hub_release_time_s)
+
     def _release_laws(self) -> None:
         """The pole release's contact laws: the case's friction on wire-wire and wire-wall pairs."""
         self.system.laws.apply_case(self.case, pair_types=[WIRE_WIRE, WIRE_WALL])
@@ -536,7 +544,7 @@ class Deployment:
         """
         p = self.p
         system = self.system
-        system.release_hub()
+        self._release_hub()
         # Newton from the committed state: the last increment is the pusher's, a poor guess once the hub
         # is free (and a run resumed from the blooming checkpoint must take the same path)
         system.use_predictor = False
@@ -591,7 +599,7 @@ class Deployment:
             meta = read_stage_meta(ck, name)
             self.schedule.t = {k: tuple(v) for k, v in meta["schedule"]["t"].items()}
             if name == "release":
-                self.system.release_hub()
+                self._release_hub(t=float(meta["schedule"]["t"].get("release", [meta["t"]])[0]))
                 self._release_laws()
             load_stage_checkpoint(ck, name, self.system, comm=self.comm)
             self.t = float(meta["t"])

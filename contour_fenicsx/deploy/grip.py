@@ -178,3 +178,111 @@ class CatheterGrip:
         """Vertices with a non-zero grip, all ranks."""
         own = self.beam.owned_vertices
         return int(self.comm.allreduce(int(np.count_nonzero(self.weight[:own] > 0)), op=MPI.SUM))
+
+
+class HubRelease:
+    """The pusher letting go of the hub gradually: the hub's reaction, applied as a load that fades out.
+
+    Removing the hub's Dirichlet condition at once releases its whole
+    reaction (measured: 4.4 N on a two-rank 2 x 4 run) in one step, and
+    Newton then failed at every step size down to 4e-6 s. Instead, as a
+    support is removed in an implicit finite element code, the condition's
+    reaction ``R`` (force and moment on the hub, from the static residual
+    of the state at the release) is applied as an external load on the
+    freed hub and faded out, ``w(t) R`` with ``w(t) = 1 - smoothstep((t -
+    t_0) / T)``: the first step starts from the state the condition held,
+    and the device takes the load over within ``T`` pseudo-seconds. After
+    it the hub is free and the load leaves no trace in the equilibrium.
+
+    (Fading springs were tried first: on the 2 x 4 braid squeezed in the
+    catheter the hub hardly moves along the axis, so a spring ``k w(t)``
+    kept the whole reaction until ``k w`` fell below that stiffness and
+    released it in the last step of the fade, a 2.5 um jump.)
+
+    Args:
+        beam: The wire model.
+        hub: Local index of the hub vertex (``-1`` on ranks that do not own it).
+        reaction: ``(6,)`` force (N) and moment (N mm) the condition exerted
+            on the hub, as rows of the residual (ignored off the owning rank).
+        fade_time_s: ``T``.
+    """
+
+    pattern_version = 0
+    adds_entries = True
+
+    def __init__(self, beam, *, hub: int, reaction: np.ndarray, fade_time_s: float) -> None:
+        if not (np.isfinite(fade_time_s) and fade_time_s > 0):
+            raise InputError(f"HubRelease: fade_time_s must be a positive number of s, got {fade_time_s!r}")
+        reaction = np.asarray(reaction, dtype=float).reshape(6)
+        if not np.all(np.isfinite(reaction)):
+            raise InputError("HubRelease: the hub's reaction is not finite (the state before the release is broken)")
+        self.beam = beam
+        self.fade_time_s = float(fade_time_s)
+        self.owned = 0 <= int(hub) < beam.owned_vertices
+        self.hub = int(hub)
+        self.reaction = reaction if self.owned else np.zeros(6)
+        self.t0 = 0.0
+        self.weight = 0.0
+        self._dofs = np.zeros(0, dtype=np.int64)
+
+    def start(self, t0: float) -> None:
+        """Apply the full reaction at ``t0``; it fades out from there."""
+        self.t0 = float(t0)
+        self.weight = 1.0
+
+    def weight_at(self, t: float) -> float:
+        """``w(t)``: 1 at the release, 0 from ``t0 + T`` on (C1)."""
+        return float(1.0 - smoothstep(np.asarray((t - self.t0) / self.fade_time_s)))
+
+    def set_time(self, t: float) -> None:
+        """The load's weight at time ``t``."""
+        self.weight = self.weight_at(t)
+
+    def hub_dofs_local(self) -> np.ndarray:
+        """``(6,)`` local indices of the hub's translation and rotation in ``beam.w.x.array``."""
+        ld = self.beam.translation_dofs()[self.hub]
+        return np.concatenate([ld, ld + 3])
+
+    def load(self) -> np.ndarray:
+        """``(6,)`` residual rows the fading load adds on the hub: ``-w(t) R`` (zeros off the owning rank)."""
+        return -self.weight * self.reaction
+
+    # ------------------------------------------------------------ Contribution
+    def setup(self, solver) -> None:
+        """Global dofs of the hub's translation and rotation (on the owning rank)."""
+        if not self.owned:
+            return
+        k = next((i for i, ui in enumerate(solver.u) if ui is self.beam.w), None)
+        if k is None:
+            raise InputError("HubRelease: the beam's unknown is not one of the solver's unknowns")
+        ld = self.hub_dofs_local()
+        if np.any(solver.bc_mask[k][ld]):
+            raise InputError("HubRelease: the hub still has a Dirichlet condition; clear it before the release")
+        self._dofs = solver.layout.global_index[k][ld].astype(np.int64)
+
+    def prepare(self) -> None:
+        """Nothing per iterate: the load depends on time only."""
+
+    def add_residual(self, b: PETSc.Vec) -> None:
+        """The fading load on the hub's rows."""
+        if len(self._dofs) and self.weight > 0.0:
+            b.setValues(self._dofs.astype(PETSc.IntType), self.load(), addv=PETSc.InsertMode.ADD_VALUES)
+        b.assemble()
+
+    def add_jacobian(self, A: PETSc.Mat) -> None:
+        """Nothing: a prescribed load has no tangent."""
+
+    def sparsity(self):
+        """None: no entries."""
+        return None
+
+    # ------------------------------------------------------------------- state
+    def snapshot(self) -> dict:
+        """The load's state (for step cuts and stage checkpoints)."""
+        return {"t0": self.t0, "weight": self.weight, "reaction": self.reaction.copy()}
+
+    def restore(self, snap: dict) -> None:
+        """Return to a :meth:`snapshot`."""
+        self.t0 = float(snap["t0"])
+        self.weight = float(snap["weight"])
+        self.reaction = np.array(snap["reaction"], dtype=float)

@@ -87,6 +87,13 @@ class DeploymentParameters:
         release_max_step_fraction: Largest step of the release as a fraction
             of ``release_time_s`` (steps grow there while Newton converges
             easily: the overdamped device creeps towards its seat).
+        hub_release_time_s: The pusher lets go of the hub gradually over
+            this time at the start of the pole release: the hub condition's
+            reaction is applied to the freed hub as a load that fades to
+            zero (:class:`~contour_fenicsx.deploy.grip.HubRelease`). 0: the
+            condition is removed at once (measured on two ranks, 2 x 4
+            braid: the hub's 4.4 N reaction then came free in one step and
+            Newton failed at every step size down to 4e-6 s).
         max_release_time_s: Longest final settling before the run counts as
             not in equilibrium.
         kinetic_energy_tol_mJ: Equilibrium threshold on the kinetic energy.
@@ -102,6 +109,12 @@ class DeploymentParameters:
             N mm over all dofs): 10 uN, about 1 % of a wire's contact force in
             the crimp; below it the contact residual stagnates (measured 7e-5 N
             on the 2 x 4 crimp) while the state no longer changes.
+        newton_extra_iterations: Newton iterations beyond the 12 of a step
+            while the residual still halves every four iterations
+            (``SolverOptions.extra_iterations``): with the cap on vertex
+            translations the iterates of a blooming step converge linearly
+            (measured on Case I, 2 x 12: all cut steps of the first 2.7 mm of
+            blooming stopped at 12 iterations, most still converging). 0: off.
         dt_min_s: Smallest step before a stage gives up (with a diagnostic).
         newton_line_search: SNES line search of the coupled Newton solve.
         max_translation_update_wire_radii: Largest translation of a wire
@@ -175,10 +188,12 @@ class DeploymentParameters:
     hold_time_s: float = 0.2
     max_release_time_s: float = 10.0
     release_max_step_fraction: float = 0.5
+    hub_release_time_s: float = 0.1
     kinetic_energy_tol_mJ: float = 1e-8
     equilibrium_residual_tol_N: float = 5e-3
     newton_rtol: float = 1e-4
     newton_atol_N: float = 1e-5
+    newton_extra_iterations: int = 12
     dt_min_s: float = 1e-7
     newton_line_search: str = "basic"
     blooming_predictor: bool = True
@@ -199,6 +214,9 @@ class DeploymentParameters:
             raise InputError(f"friction must be one of {', '.join(FRICTION_CASES)}, got {self.friction!r}")
         if not (self.hold_time_s >= 0.0):
             raise InputError(f"hold_time_s must be >= 0, got {self.hold_time_s!r}")
+        if not (math.isfinite(self.hub_release_time_s) and 0.0 <= self.hub_release_time_s <= self.release_time_s):
+            raise InputError("hub_release_time_s must lie in [0, release_time_s] (0: release the hub at once), got "
+                             f"{self.hub_release_time_s!r}")
         if not (0.0 < self.release_max_step_fraction <= 1.0):
             raise InputError("release_max_step_fraction must lie in (0, 1], got "
                              f"{self.release_max_step_fraction!r}")
@@ -233,6 +251,8 @@ class DeploymentParameters:
             raise InputError(f"wall_edge_length_mm must lie in [0.05, 2] mm, got {self.wall_edge_length_mm}")
         if self.newton_line_search not in ("basic", "bt", "l2", "cp"):
             raise InputError(f"newton_line_search must be basic, bt, l2 or cp, got {self.newton_line_search!r}")
+        if not (isinstance(self.newton_extra_iterations, int) and self.newton_extra_iterations >= 0):
+            raise InputError(f"newton_extra_iterations must be an integer >= 0, got {self.newton_extra_iterations!r}")
         if not (isinstance(self.output_every, int) and self.output_every >= 1):
             raise InputError("output_every must be an integer >= 1")
 

@@ -29,6 +29,7 @@ from mpi4py import MPI
 
 from contour_fenicsx.contact import (CatheterLumen, ContactContribution, ContactOptions, SurfaceBody, WireBody)
 from contour_fenicsx.contact.laws import WIRE_WALL, WIRE_WIRE, ContactLaws
+from contour_fenicsx.deploy.grip import HubRelease
 from contour_fenicsx.errors import InputError
 from contour_fenicsx.solvers import NonlinearSolver, SolveReport, SolverOptions
 from contour_fenicsx.tags import DISTAL_POLE, HUB, PROXIMAL_POLE
@@ -97,6 +98,8 @@ class DeviceSystem:
                  max_translation_update_mm: float = 0.0) -> None:
         self.beam = beam
         self.grip = grip
+        #: The fading springs of a gradual pole release (:meth:`release_hub`), else ``None``.
+        self.hub_release = None
         self.max_translation_update_mm = float(max_translation_update_mm)
         self._trans_local = None
         self.use_predictor = bool(predictor)
@@ -163,7 +166,7 @@ class DeviceSystem:
         beam = self.beam
         Fb, Jb = beam.forms(beam.mode)
         opts = self._solver_options or self.default_solver_options()
-        contributions = [self.contact] + ([self.grip] if self.grip is not None else [])
+        contributions = [self.contact] + [c for c in (self.grip, self.hub_release) if c is not None]
         if self.wall is None:
             F, u, J, bcs = [Fb], [beam.w], [[Jb]], list(beam.bcs)
         else:
@@ -190,13 +193,25 @@ class DeviceSystem:
         m = self.comm.allreduce(float(d.max(initial=0.0)), op=MPI.MAX)
         return 1.0 if m <= self.max_translation_update_mm else self.max_translation_update_mm / m
 
-    def release_hub(self) -> None:
+    def release_hub(self, *, t: float | None = None, fade_time_s: float = 0.0) -> None:
         """Remove the pusher's condition on the hub (final pole release); rebuilds the solver.
 
+        With ``fade_time_s > 0`` the hub is let go gradually from time ``t``
+        on: the condition's reaction (from the static residual of the
+        current state) is applied on the freed hub as a load that fades out
+        over ``fade_time_s`` (:class:`~contour_fenicsx.deploy.grip.HubRelease`).
         The contact history (tangential tractions) is carried over.
         """
         if not self.hub_held:
             return
+        if fade_time_s > 0 and t is None:
+            raise InputError("release_hub: a gradual release (fade_time_s > 0) needs its start time t")
+        own = self.hub_vertices[self.hub_vertices < self.beam.owned_vertices]
+        hub = int(own[0]) if len(own) else -1
+        reaction = np.zeros(6)
+        if fade_time_s > 0 and hub >= 0:
+            ld = self.beam.translation_dofs()[hub]
+            reaction = self._static_residual_beam()[np.concatenate([ld, ld + 3])]
         snap = self.contact.snapshot()
         if self.grip is not None:
             self.grip.release_all()
@@ -204,6 +219,9 @@ class DeviceSystem:
         self.solver.destroy()
         self.hub_held = False
         self._trans_local = None
+        if fade_time_s > 0:
+            self.hub_release = HubRelease(self.beam, hub=hub, reaction=reaction, fade_time_s=fade_time_s)
+            self.hub_release.start(t)
         self.solver = self._make_solver()  # re-attaches the contact (new Dirichlet set)
         self.contact.restore(snap)
 
@@ -213,7 +231,8 @@ class DeviceSystem:
         return {"beam": self.beam.snapshot(), "wall": None if self.wall is None else self.wall.snapshot(),
                 "contact": self.contact.snapshot(), "wall_active": self.wall_active.copy(),
                 "increment": self._last_increment,
-                "grip": None if self.grip is None else self.grip.snapshot()}
+                "grip": None if self.grip is None else self.grip.snapshot(),
+                "hub_release": None if self.hub_release is None else self.hub_release.snapshot()}
 
     def restore(self, snap: dict) -> None:
         """Return to a :meth:`snapshot`."""
@@ -224,6 +243,8 @@ class DeviceSystem:
         self._last_increment = snap["increment"]
         if self.grip is not None and snap.get("grip") is not None:
             self.grip.restore(snap["grip"])
+        if self.hub_release is not None and snap.get("hub_release") is not None:
+            self.hub_release.restore(snap["hub_release"])
         if not np.array_equal(self.wall_active, snap["wall_active"]):
             self.wall_active[:] = snap["wall_active"]
             self._apply_wall_exclusions()
@@ -238,6 +259,8 @@ class DeviceSystem:
         if self.grip is not None:
             c = self.catheter
             self.grip.set_time(t, tip_mm=float(tip), axis_point=c.axis_point, axis_direction=c.axis_direction)
+        if self.hub_release is not None:
+            self.hub_release.set_time(t)
 
     def predict(self, dt: float) -> None:
         """Initial guess of Newton: the last committed increment, scaled to ``dt``.
@@ -390,11 +413,29 @@ class DeviceSystem:
         """2-norm of the *static* residual at the current state (N and N mm, collective).
 
         Beam and wall internal forces (no inertia, no damping), minus contact
-        forces and the catheter's grip, on every dof that is not prescribed:
+        forces, the catheter's grip and the fading hub load, on every dof that is not prescribed:
         zero at a state of rest. This, not the last Newton residual of a
         dynamic step, is what the equilibrium check of a finished deployment
         uses.
         """
+        rb = self._static_residual_beam()
+        mask_b = self.solver.bc_mask[0][: len(rb)]
+        total = float(np.sum(rb[~mask_b] ** 2))
+        if self.wall is not None:
+            rw = self.wall.static_residual_array()
+            f = self.contact.nodal_forces()
+            body = self.walls[0]
+            gidw = self.contact.body_node_ids(body)
+            ndw = body.node_dofs
+            ownw = np.flatnonzero(ndw[:, 0] < len(rw))
+            np.subtract.at(rw, ndw[ownw].ravel(), f[gidw[ownw]].ravel())
+            mask_w = self.solver.bc_mask[1][: len(rw)]
+            total += float(np.sum(rw[~mask_w] ** 2))
+        return math.sqrt(self.comm.allreduce(total, op=MPI.SUM))
+
+    def _static_residual_beam(self) -> np.ndarray:
+        """The beam's rows of the static residual (local dofs, nothing masked): internal forces minus contact,
+        plus the catheter's grip and the fading hub load."""
         beam = self.beam
         r = beam.residual_array("static").reshape(-1, 6)
         f = self.contact.nodal_forces()  # force on each contact node, N
@@ -407,18 +448,9 @@ class DeviceSystem:
         if self.grip is not None:
             idx, spring = self.grip.spring_forces()
             np.add.at(rb, beam.translation_dofs()[idx].ravel(), spring.ravel())
-        mask_b = self.solver.bc_mask[0][: len(rb)]
-        total = float(np.sum(rb[~mask_b] ** 2))
-        if self.wall is not None:
-            rw = self.wall.static_residual_array()
-            body = self.walls[0]
-            gidw = self.contact.body_node_ids(body)
-            ndw = body.node_dofs
-            ownw = np.flatnonzero(ndw[:, 0] < len(rw))
-            np.subtract.at(rw, ndw[ownw].ravel(), f[gidw[ownw]].ravel())
-            mask_w = self.solver.bc_mask[1][: len(rw)]
-            total += float(np.sum(rw[~mask_w] ** 2))
-        return math.sqrt(self.comm.allreduce(total, op=MPI.SUM))
+        if self.hub_release is not None and self.hub_release.owned:
+            rb[self.hub_release.hub_dofs_local()] += self.hub_release.load()
+        return rb
 
     def info(self, rec) -> StepInfo:
         """History values of the last committed step (collective)."""
