@@ -72,7 +72,7 @@ def test_crimp_target_refuses_a_braid_that_does_not_fit():
     from contour_fenicsx.errors import InputError
     from contour_fenicsx.meshes.braid import BraidParameters
 
-    bm = build_braid_mesh(BraidParameters(wires_per_layer=36, max_element_length_mm=0.6), comm=MPI.COMM_WORLD,
+    bm = build_braid_mesh(BraidParameters(wires_per_layer=72, max_element_length_mm=0.6), comm=MPI.COMM_WORLD,
                           merge_hub=True, with_diagnostics=False)
     with pytest.raises(InputError, match="does not fit"):
         CrimpTarget.from_braid(bm, lumen_radius_mm=0.2667)

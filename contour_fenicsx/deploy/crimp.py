@@ -67,7 +67,7 @@ class CrimpTarget:
                                summary={"cylinder_radii_mm": cs.cylinder_radii_mm.tolist(),
                                         "cylinders_per_family": cs.cylinders_per_family,
                                         "clearance_mm": cs.clearance_mm, "length_mm": cs.length_mm,
-                                        "lumen_radius_mm": cs.lumen_radius_mm})
+                                        "lumen_radius_mm": cs.lumen_radius_mm, "packing": cs.packing})
             except InputError as exc:
                 payload = {"error": str(exc)}
         payload = comm.bcast(payload, root=0)
