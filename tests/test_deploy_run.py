@@ -324,3 +324,8 @@ def test_bad_set_options_are_refused(tmp_path, capsys):
         code = main(["deploy", "--case", "I", "--set", bad, "--out", str(tmp_path / "x")])
         assert code == 2
         assert msg in capsys.readouterr().err
+    # the wall resolution remeshes a bundled case; an anatomy folder keeps its mesh
+    code = main(["deploy", "--anatomy", str(tmp_path / "anatomy"), "--set", "wall_edge_length_mm=0.5", "--out",
+                 str(tmp_path / "y")])
+    assert code == 2
+    assert "bundled case only" in capsys.readouterr().err

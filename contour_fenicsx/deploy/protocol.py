@@ -48,8 +48,13 @@ class DeploymentParameters:
             (``p0 p1 p1d1 p3d1 p5d1 r``).
         early_mu: Friction coefficient of every pair during crimping,
             approach and blooming ("low friction in early release").
-        wall_edge_length_mm: Target edge length of the bundled anatomy's
-            wall mesh (``None``: the anatomy's default).
+        wall_edge_length_mm: Target edge length of the wall mesh of a
+            bundled case (``None``: the case's default; an anatomy folder
+            keeps its own mesh). ``quick``: 0.7 mm, 2016 triangles on Case I
+            instead of 3616 at the default 0.47 mm mean edge: the wall block
+            was half of every factorization of the coupled matrix
+            (measured at the start of the Case I blooming: 0.12-0.15 s of
+            0.26 s with MUMPS).
         rayleigh_alpha_per_s: Device mass-proportional damping (a viscous
             drag ``alpha rho A`` per unit wire length): the regularization of
             the quasi-static release.
@@ -263,7 +268,8 @@ class DeploymentParameters:
 
 #: The resolution presets (``deploy --preset``).
 PRESETS: dict[str, DeploymentParameters] = {
-    "quick": DeploymentParameters(preset="quick", wires_per_layer=12, max_element_length_mm=0.4),
+    "quick": DeploymentParameters(preset="quick", wires_per_layer=12, max_element_length_mm=0.4,
+                                  wall_edge_length_mm=0.7),
     "standard": DeploymentParameters(preset="standard", wires_per_layer=36, max_element_length_mm=0.3,
                                      catheter_radius_mm=CATHETER_0027_RADIUS_MM),
     # 2 x 72 wires x 2 passes of 30 um in the lumen: 0.20 mm^2 of wire in the 0.22 mm^2 lumen of a

@@ -26,7 +26,8 @@ PARAMETERS_FILE = "parameters.json"
 #: Parameters that only the pole release uses: a run resumed before the release may change them (the
 #: paper's friction study: one blooming, then the release under each friction case).
 RELEASE_ONLY = frozenset({"friction", "d1_damping_factor", "release_time_s", "max_release_time_s",
-                          "release_max_step_fraction", "kinetic_energy_tol_mJ", "equilibrium_residual_tol_N"})
+                          "release_max_step_fraction", "kinetic_energy_tol_mJ", "equilibrium_residual_tol_N",
+                          "hub_release_time_s"})
 
 
 def parse_overrides(items: list[str]) -> dict:
@@ -122,7 +123,13 @@ def run_from_cli(args, *, out, comm) -> dict:
     try:
         ck = out.live("checkpoints")
         _prepare_checkpoints(ck, params, resume=args.resume, comm=comm)
-        anatomy = get_anatomy(args.anatomy or args.case or "I", comm=comm, edge_length_mm=params.wall_edge_length_mm)
+        edge = params.wall_edge_length_mm
+        if args.anatomy:
+            if "wall_edge_length_mm" in parse_overrides(getattr(args, "overrides", [])):
+                raise InputError("wall_edge_length_mm remeshes a bundled case only; an anatomy folder keeps its own "
+                                 "mesh (remesh it with `contour-fenicsx anatomy --edge-length ...`)")
+            edge = None  # the preset's wall resolution is for the bundled cases
+        anatomy = get_anatomy(args.anatomy or args.case or "I", comm=comm, edge_length_mm=edge)
         log.info("deploy: preset %s, %d x %d wires, friction %s, release height %.2f mm, %s, %d rank(s)%s",
                  params.preset, 2, params.wires_per_layer, params.friction, params.release_height_mm, anatomy.name,
                  comm.size, ", resuming" if args.resume else "")
