@@ -335,3 +335,24 @@ def test_wire_wire_contact_fades_in_next_to_excluded_vertices(comm):
     w_mid = (lambda q: q * q * (3 - 2 * q))(0.3 / 0.5)
     # the crossing point lies at the wire's middle node: its force is scaled by the ramp weight there
     assert 0.5 * w_mid * f_full < st["normal_force_N"] < f_full
+
+
+@pytest.mark.mpi
+def test_nodes_near_contact_flag_partners_and_leave_far_nodes_out(comm, scene_state):
+    """Every node of an active record is flagged, on every rank alike; wall nodes a quarter millimetre from any
+    wire are not (the deployment lets such nodes move farther per Newton iteration)."""
+    solver, contact = scene_state
+    near = contact.nodes_near_contact()
+    assert near.shape == (contact.n_nodes,) and near.dtype == bool
+    everywhere = comm.allgather(near)
+    assert all(np.array_equal(near, other) for other in everywhere)
+    in_records = np.zeros(contact.n_nodes, dtype=bool)
+    for rs in contact._records(False):
+        in_records[rs.nodes[rs.nodes >= 0]] = True
+    in_records = np.logical_or.reduce(comm.allgather(in_records))
+    assert in_records.any() and np.all(near[in_records])
+    x = contact.x
+    wall = np.arange(contact._node_off[1], contact.n_nodes)
+    far = wall[(np.abs(x[wall, 1]) >= 0.25) & ((x[wall, 0] < 0.25) | (x[wall, 0] > 0.75))]  # no triangle under a wire
+    assert len(far) > 4 and not near[far].any()
+    assert near[wall].any()  # the groove under the wires is

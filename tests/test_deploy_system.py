@@ -111,18 +111,19 @@ def test_a_gradual_pole_release_applies_the_hub_reaction_and_fades_it_out(comm):
         r_held = system.equilibrium_residual()
         system.release_hub(t=1.0, fade_time_s=fade)
         if fade > 0:
-            h = system.hub_release
-            reaction = comm.allreduce(h.reaction, op=MPI.SUM)
+            assert len(system.releases) == 1
+            h = system.releases[0]
+            reaction = comm.allreduce(h.reaction.sum(axis=0) if len(h.reaction) else np.zeros(6), op=MPI.SUM)
             assert np.linalg.norm(reaction[:3]) > 1e-6  # the squeezed braid pushes on the hub
             # the load replaces the condition: the static residual is the held one
             assert system.equilibrium_residual() == pytest.approx(r_held, rel=1e-9, abs=1e-12)
         else:
-            assert system.hub_release is None
+            assert system.releases == []
             assert system.equilibrium_residual() > 2 * r_held  # the hub's reaction is out of balance
         AdaptiveStepper(system, StepperOptions(dt_initial=0.05, dt_min=1e-3, dt_max=0.05), label="release").run(1.0, 1.05)
         moved[fade] = float(np.linalg.norm(system.hub_position() - x0))
         if fade > 0:
-            assert system.hub_release.weight == pytest.approx(h.weight_at(1.05)) and 0 < h.weight < 1
+            assert h.weight == pytest.approx(h.weight_at(1.05)) and 0 < h.weight < 1
             AdaptiveStepper(system, StepperOptions(dt_initial=0.25, dt_min=1e-3, dt_max=0.25),
                             label="release").run(1.05, 1.55)
             assert h.weight == 0.0 and not np.any(h.load())

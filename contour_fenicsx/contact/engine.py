@@ -677,6 +677,23 @@ class ContactContribution:
         self.comm.Allreduce(MPI.IN_PLACE, f, op=MPI.SUM)
         return f
 
+    def nodes_near_contact(self) -> np.ndarray:
+        """``(n_nodes,)`` bool, all ranks: contact nodes in a candidate pair or an active record at the current
+        iterate (collective). A node outside it has nothing within the skin of its position at the last
+        candidate build (pole-zone exclusions count as nothing)."""
+        from mpi4py import MPI
+
+        self.prepare()
+        flags = np.zeros(self.n_nodes, dtype=np.uint8)
+        k = self._candidate_keys
+        flags[k // self.n_nodes] = 1
+        flags[k % self.n_nodes] = 1
+        for rs in self._records(False):
+            n = rs.nodes[rs.nodes >= 0]
+            flags[n] = 1
+        self.comm.Allreduce(MPI.IN_PLACE, flags, op=MPI.MAX)
+        return flags.astype(bool)
+
     def body_node_ids(self, body) -> np.ndarray:
         """Global contact-node ids of ``body``'s local geometry nodes (owned and ghost)."""
         bodies = self.wires + self.walls

@@ -365,6 +365,11 @@ class Deployment:
                               solver_options=self._solver_options(beam), contact_options=self._contact_options())
         self.system = system
         self.t = T
+        # the prescribed centrelines' reactions (the wires held on the crimped shape) fade out over the first
+        # half of the settling instead of coming free in its first step
+        own = np.flatnonzero(~system._hub_mask[: beam.owned_vertices])
+        reaction = system.static_residual_beam()[beam.translation_dofs()[own]]
+        system.fade_out_reactions(own, reaction, t=T, fade_time_s=0.5 * p.crimp_settle_time_s)
         self._run_stage("crimp", T + p.crimp_settle_time_s, p.crimp_settle_time_s / 10,
                         dt_initial=p.crimp_settle_time_s / 100, record=rec)
         rec.wall_time_s = time.perf_counter() - tic  # the whole stage, building the coupled system included
@@ -445,7 +450,8 @@ class Deployment:
                               max_penetration_mm=p.max_penetration_wire_radii * self.r_wire,
                               solver_options=self._solver_options(beam), grip=grip,
                               contact_options=self._contact_options(),
-                              max_translation_update_mm=p.max_translation_update_wire_radii * self.r_wire)
+                              max_translation_update_mm=p.max_translation_update_wire_radii * self.r_wire,
+                              free_translation_update_mm=p.free_translation_update_wire_radii * self.r_wire)
         self.system = system
         self.braid = bm
         self.t = t0

@@ -180,50 +180,56 @@ class CatheterGrip:
         return int(self.comm.allreduce(int(np.count_nonzero(self.weight[:own] > 0)), op=MPI.SUM))
 
 
-class HubRelease:
-    """The pusher letting go of the hub gradually: the hub's reaction, applied as a load that fades out.
+class ReactionRelease:
+    """A removed condition's reaction, applied as a load that fades out (the gradual release of a support).
 
-    Removing the hub's Dirichlet condition at once releases its whole
-    reaction (measured: 4.4 N on a two-rank 2 x 4 run) in one step, and
-    Newton then failed at every step size down to 4e-6 s. Instead, as a
-    support is removed in an implicit finite element code, the condition's
-    reaction ``R`` (force and moment on the hub, from the static residual
-    of the state at the release) is applied as an external load on the
-    freed hub and faded out, ``w(t) R`` with ``w(t) = 1 - smoothstep((t -
-    t_0) / T)``: the first step starts from the state the condition held,
-    and the device takes the load over within ``T`` pseudo-seconds. After
-    it the hub is free and the load leaves no trace in the equilibrium.
+    Removing a Dirichlet condition at once releases its whole reaction in
+    one step. The pole release did that with the hub (measured: 4.4 N on a
+    two-rank 2 x 4 run), and Newton then failed at every step size down to
+    4e-6 s. Instead, as a support is removed in an implicit finite element
+    code, the condition's reaction ``R`` (from the static residual of the
+    state it held) is applied to the freed dofs as an external load that
+    fades out, ``w(t) R`` with ``w(t) = 1 - smoothstep((t - t_0) / T)``: the
+    first step starts from the state the condition held, and the body takes
+    the load over within ``T`` pseudo-seconds. After it the dofs are free and
+    the load leaves no trace in the equilibrium. Used for the hub at the pole
+    release (force and moment) and for the wires' prescribed centrelines at
+    the end of the drive onto the crimped shape (translations).
 
-    (Fading springs were tried first: on the 2 x 4 braid squeezed in the
-    catheter the hub hardly moves along the axis, so a spring ``k w(t)``
-    kept the whole reaction until ``k w`` fell below that stiffness and
+    (Fading springs were tried first for the hub: on the 2 x 4 braid squeezed
+    in the catheter the hub hardly moves along the axis, so a spring ``k
+    w(t)`` kept the whole reaction until ``k w`` fell below that stiffness and
     released it in the last step of the fade, a 2.5 um jump.)
 
     Args:
         beam: The wire model.
-        hub: Local index of the hub vertex (``-1`` on ranks that do not own it).
-        reaction: ``(6,)`` force (N) and moment (N mm) the condition exerted
-            on the hub, as rows of the residual (ignored off the owning rank).
+        dofs: ``(n, k)`` local indices into ``beam.w.x.array`` of the freed
+            dofs of ``n`` owned vertices (``k`` = 3: translations, 6: with the
+            rotations).
+        reaction: ``(n, k)`` the condition's reaction on them, as rows of the
+            residual (N, N mm).
         fade_time_s: ``T``.
     """
 
     pattern_version = 0
     adds_entries = True
 
-    def __init__(self, beam, *, hub: int, reaction: np.ndarray, fade_time_s: float) -> None:
+    def __init__(self, beam, *, dofs: np.ndarray, reaction: np.ndarray, fade_time_s: float) -> None:
         if not (np.isfinite(fade_time_s) and fade_time_s > 0):
-            raise InputError(f"HubRelease: fade_time_s must be a positive number of s, got {fade_time_s!r}")
-        reaction = np.asarray(reaction, dtype=float).reshape(6)
+            raise InputError(f"ReactionRelease: fade_time_s must be a positive number of s, got {fade_time_s!r}")
+        dofs = np.asarray(dofs, dtype=np.int64)
+        reaction = np.asarray(reaction, dtype=float)
+        if dofs.shape != reaction.shape or dofs.ndim != 2:
+            raise InputError(f"ReactionRelease: dofs {dofs.shape} and reaction {reaction.shape} must be (n, k) alike")
         if not np.all(np.isfinite(reaction)):
-            raise InputError("HubRelease: the hub's reaction is not finite (the state before the release is broken)")
+            raise InputError("ReactionRelease: the reaction is not finite (the state before the release is broken)")
         self.beam = beam
         self.fade_time_s = float(fade_time_s)
-        self.owned = 0 <= int(hub) < beam.owned_vertices
-        self.hub = int(hub)
-        self.reaction = reaction if self.owned else np.zeros(6)
+        self.dofs = dofs
+        self.reaction = reaction
         self.t0 = 0.0
         self.weight = 0.0
-        self._dofs = np.zeros(0, dtype=np.int64)
+        self._gdofs = np.zeros(0, dtype=np.int64)
 
     def start(self, t0: float) -> None:
         """Apply the full reaction at ``t0``; it fades out from there."""
@@ -238,35 +244,27 @@ class HubRelease:
         """The load's weight at time ``t``."""
         self.weight = self.weight_at(t)
 
-    def hub_dofs_local(self) -> np.ndarray:
-        """``(6,)`` local indices of the hub's translation and rotation in ``beam.w.x.array``."""
-        ld = self.beam.translation_dofs()[self.hub]
-        return np.concatenate([ld, ld + 3])
-
     def load(self) -> np.ndarray:
-        """``(6,)`` residual rows the fading load adds on the hub: ``-w(t) R`` (zeros off the owning rank)."""
+        """``(n, k)`` residual rows the fading load adds on the freed dofs: ``-w(t) R``."""
         return -self.weight * self.reaction
 
     # ------------------------------------------------------------ Contribution
     def setup(self, solver) -> None:
-        """Global dofs of the hub's translation and rotation (on the owning rank)."""
-        if not self.owned:
-            return
+        """Global indices of the freed dofs."""
         k = next((i for i, ui in enumerate(solver.u) if ui is self.beam.w), None)
         if k is None:
-            raise InputError("HubRelease: the beam's unknown is not one of the solver's unknowns")
-        ld = self.hub_dofs_local()
-        if np.any(solver.bc_mask[k][ld]):
-            raise InputError("HubRelease: the hub still has a Dirichlet condition; clear it before the release")
-        self._dofs = solver.layout.global_index[k][ld].astype(np.int64)
+            raise InputError("ReactionRelease: the beam's unknown is not one of the solver's unknowns")
+        if np.any(solver.bc_mask[k][self.dofs]):
+            raise InputError("ReactionRelease: a freed dof still has a Dirichlet condition; clear it first")
+        self._gdofs = solver.layout.global_index[k][self.dofs.ravel()].astype(np.int64)
 
     def prepare(self) -> None:
         """Nothing per iterate: the load depends on time only."""
 
     def add_residual(self, b: PETSc.Vec) -> None:
-        """The fading load on the hub's rows."""
-        if len(self._dofs) and self.weight > 0.0:
-            b.setValues(self._dofs.astype(PETSc.IntType), self.load(), addv=PETSc.InsertMode.ADD_VALUES)
+        """The fading load on the freed rows."""
+        if len(self._gdofs) and self.weight > 0.0:
+            b.setValues(self._gdofs.astype(PETSc.IntType), self.load().ravel(), addv=PETSc.InsertMode.ADD_VALUES)
         b.assemble()
 
     def add_jacobian(self, A: PETSc.Mat) -> None:
@@ -279,10 +277,12 @@ class HubRelease:
     # ------------------------------------------------------------------- state
     def snapshot(self) -> dict:
         """The load's state (for step cuts and stage checkpoints)."""
-        return {"t0": self.t0, "weight": self.weight, "reaction": self.reaction.copy()}
+        return {"t0": self.t0, "weight": self.weight, "reaction": self.reaction.copy(), "dofs": self.dofs.copy()}
 
     def restore(self, snap: dict) -> None:
         """Return to a :meth:`snapshot`."""
         self.t0 = float(snap["t0"])
         self.weight = float(snap["weight"])
         self.reaction = np.array(snap["reaction"], dtype=float)
+        if "dofs" in snap:
+            self.dofs = np.array(snap["dofs"], dtype=np.int64)

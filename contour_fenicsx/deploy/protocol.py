@@ -83,7 +83,13 @@ class DeploymentParameters:
         crimp_time_s: Duration of the drive onto the crimped shape (stage 0,
             part one; 40 steps).
         crimp_settle_time_s: Settling against the catheter after the crimp
-            (stage 0, part two).
+            (stage 0, part two). The reactions of the prescribed centrelines
+            that held the wires on the crimped shape are applied as loads
+            fading out over its first half
+            (:class:`~contour_fenicsx.deploy.grip.ReactionRelease`), so the
+            wires come free gradually (2 x 12: 125 steps and 512 Newton
+            iterations for the whole crimp, against 126 and 536 when they
+            came free at once).
         settle_time_s, approach_time_s, blooming_time_s,
             release_time_s: Stage durations (pseudo-seconds).
         hold_time_s: At the end of the blooming the pusher stops and the
@@ -95,7 +101,7 @@ class DeploymentParameters:
         hub_release_time_s: The pusher lets go of the hub gradually over
             this time at the start of the pole release: the hub condition's
             reaction is applied to the freed hub as a load that fades to
-            zero (:class:`~contour_fenicsx.deploy.grip.HubRelease`). 0: the
+            zero (:class:`~contour_fenicsx.deploy.grip.ReactionRelease`). 0: the
             condition is removed at once (measured on two ranks, 2 x 4
             braid: the hub's 4.4 N reaction then came free in one step and
             Newton failed at every step size down to 4e-6 s).
@@ -125,6 +131,11 @@ class DeploymentParameters:
         max_translation_update_wire_radii: Largest translation of a wire
             vertex per Newton iteration after the crimp, in wire radii
             (``DeviceSystem(max_translation_update_mm=...)``; 0: no cap).
+        free_translation_update_wire_radii: The same cap for wire vertices
+            with no contact partner within the search skin
+            (``DeviceSystem(free_translation_update_mm=...)``): one skin
+            half, 1 wire radius, by default; below
+            ``max_translation_update_wire_radii``: the same cap for all.
         pole_contact_ramp_mm: Length along the wires over which wire-wire
             contact fades in next to the pole zones
             (``ContactOptions.exclusion_ramp_mm``): with on/off contact a
@@ -205,6 +216,7 @@ class DeploymentParameters:
     approach_predictor: bool = True
     pole_contact_ramp_mm: float = 1.0
     max_translation_update_wire_radii: float = 0.25
+    free_translation_update_wire_radii: float = 1.0
     newton_stagnation_atol_N: float = 1e-2
     forced_step_residual_N: float = 0.15
     forced_step_below_s: float = 1e-3
@@ -231,6 +243,9 @@ class DeploymentParameters:
                     "settle_time_s", "approach_time_s", "blooming_time_s", "release_time_s", "max_release_time_s",
                     "kinetic_energy_tol_mJ", "equilibrium_residual_tol_N", "newton_rtol", "newton_atol_N", "dt_min_s", "grip_stiffness_N_per_mm",
                     "grip_ramp_mm", "pole_contact_ramp_mm", "forced_step_below_s")
+        if not (math.isfinite(self.free_translation_update_wire_radii) and self.free_translation_update_wire_radii >= 0):
+            raise InputError("free_translation_update_wire_radii must be >= 0, got "
+                             f"{self.free_translation_update_wire_radii!r}")
         if not (math.isfinite(self.max_translation_update_wire_radii) and self.max_translation_update_wire_radii >= 0):
             raise InputError("max_translation_update_wire_radii must be >= 0 (0: no cap), got "
                              f"{self.max_translation_update_wire_radii!r}")

@@ -29,7 +29,7 @@ from mpi4py import MPI
 
 from contour_fenicsx.contact import (CatheterLumen, ContactContribution, ContactOptions, SurfaceBody, WireBody)
 from contour_fenicsx.contact.laws import WIRE_WALL, WIRE_WIRE, ContactLaws
-from contour_fenicsx.deploy.grip import HubRelease
+from contour_fenicsx.deploy.grip import ReactionRelease
 from contour_fenicsx.errors import InputError
 from contour_fenicsx.solvers import NonlinearSolver, SolveReport, SolverOptions
 from contour_fenicsx.tags import DISTAL_POLE, HUB, PROXIMAL_POLE
@@ -81,6 +81,15 @@ class DeviceSystem:
             wire vertex farther than this is scaled down (all unknowns
             alike): iterates cannot jump across the contact states of
             touching wires (0: off).
+        free_translation_update_mm: The cap for wire vertices that have no
+            contact partner at all (no candidate pair, no active record:
+            nothing within the contact search's skin, two wire radii), when
+            larger than ``max_translation_update_mm`` (0: the same cap for
+            every vertex). Such a vertex cannot jump across a contact state
+            in one iteration, and the fixed cap only slowed the blooming
+            front: on Case I (2 x 12) the largest residuals of the steps cut
+            after 12 iterations sat at the distal fold, 1.7-2.2 mm ahead of
+            the catheter tip, with no contact record (the pole zone).
         predictor: Start Newton from the last accepted increment scaled to
             the step (see :meth:`predict`). Off by default: in the crimp of a
             2 x 4 braid (catheter radius 1.5 mm) Newton started from the
@@ -95,12 +104,13 @@ class DeviceSystem:
                  max_penetration_mm: float, solver_options: SolverOptions | None = None,
                  contact_options: ContactOptions | None = None, wall_activation: bool = True,
                  prefix: str = "deploy_", predictor: bool = False, grip=None,
-                 max_translation_update_mm: float = 0.0) -> None:
+                 max_translation_update_mm: float = 0.0, free_translation_update_mm: float = 0.0) -> None:
         self.beam = beam
         self.grip = grip
-        #: The fading springs of a gradual pole release (:meth:`release_hub`), else ``None``.
-        self.hub_release = None
+        #: Reactions of removed conditions, fading out as loads (:meth:`release_hub`, :meth:`fade_out_reactions`).
+        self.releases: list[ReactionRelease] = []
         self.max_translation_update_mm = float(max_translation_update_mm)
+        self.free_translation_update_mm = float(free_translation_update_mm)
         self._trans_local = None
         self.use_predictor = bool(predictor)
         self._last_increment = None
@@ -166,7 +176,7 @@ class DeviceSystem:
         beam = self.beam
         Fb, Jb = beam.forms(beam.mode)
         opts = self._solver_options or self.default_solver_options()
-        contributions = [self.contact] + [c for c in (self.grip, self.hub_release) if c is not None]
+        contributions = [self.contact] + ([self.grip] if self.grip is not None else []) + list(self.releases)
         if self.wall is None:
             F, u, J, bcs = [Fb], [beam.w], [[Jb]], list(beam.bcs)
         else:
@@ -181,47 +191,71 @@ class DeviceSystem:
                                prefix=f"{self.prefix}{id(self)}_", update_limiter=limiter)
 
     def _limit_update(self, y) -> float:
-        """Scale factor keeping every wire vertex's translation per Newton iteration below the cap (collective)."""
+        """Scale factor keeping every wire vertex's translation per Newton iteration below its cap (collective)."""
+        body = self.wires
+        own = body.n_owned_nodes
         if self._trans_local is None:
             lo = y.getOwnershipRange()[0]
             k = next(i for i, ui in enumerate(self.solver.u) if ui is self.beam.w)
-            own = self.beam.owned_vertices
-            gd = self.solver.layout.global_index[k][self.beam.translation_dofs()[:own]]
+            gd = self.solver.layout.global_index[k][body.node_dofs[:own]]
             self._trans_local = (gd - lo).astype(np.int64)
         a = y.getArray(readonly=True)
         d = np.linalg.norm(a[self._trans_local], axis=1) if len(self._trans_local) else np.zeros(0)
+        cap, free_cap = self.max_translation_update_mm, self.free_translation_update_mm
+        if free_cap > cap:
+            near = self.contact.nodes_near_contact()[self.contact.body_node_ids(body)[:own]]
+            m_near = self.comm.allreduce(float(d[near].max(initial=0.0)), op=MPI.MAX)
+            m_free = self.comm.allreduce(float(d[~near].max(initial=0.0)), op=MPI.MAX)
+            return min(1.0, cap / m_near if m_near > 0 else 1.0, free_cap / m_free if m_free > 0 else 1.0)
         m = self.comm.allreduce(float(d.max(initial=0.0)), op=MPI.MAX)
-        return 1.0 if m <= self.max_translation_update_mm else self.max_translation_update_mm / m
+        return 1.0 if m <= cap else cap / m
 
     def release_hub(self, *, t: float | None = None, fade_time_s: float = 0.0) -> None:
         """Remove the pusher's condition on the hub (final pole release); rebuilds the solver.
 
         With ``fade_time_s > 0`` the hub is let go gradually from time ``t``
-        on: the condition's reaction (from the static residual of the
-        current state) is applied on the freed hub as a load that fades out
-        over ``fade_time_s`` (:class:`~contour_fenicsx.deploy.grip.HubRelease`).
-        The contact history (tangential tractions) is carried over.
+        on: the condition's reaction (force and moment, from the static
+        residual of the current state) is applied on the freed hub as a load
+        that fades out over ``fade_time_s``
+        (:class:`~contour_fenicsx.deploy.grip.ReactionRelease`). The contact
+        history (tangential tractions) is carried over.
         """
         if not self.hub_held:
             return
         if fade_time_s > 0 and t is None:
             raise InputError("release_hub: a gradual release (fade_time_s > 0) needs its start time t")
         own = self.hub_vertices[self.hub_vertices < self.beam.owned_vertices]
-        hub = int(own[0]) if len(own) else -1
-        reaction = np.zeros(6)
-        if fade_time_s > 0 and hub >= 0:
-            ld = self.beam.translation_dofs()[hub]
-            reaction = self._static_residual_beam()[np.concatenate([ld, ld + 3])]
-        snap = self.contact.snapshot()
+        ld = self.beam.translation_dofs()[own]
+        dofs = np.concatenate([ld, ld + 3], axis=1)
+        reaction = self.static_residual_beam()[dofs] if fade_time_s > 0 else None
         if self.grip is not None:
             self.grip.release_all()
         self.beam.clear_conditions()
-        self.solver.destroy()
         self.hub_held = False
-        self._trans_local = None
         if fade_time_s > 0:
-            self.hub_release = HubRelease(self.beam, hub=hub, reaction=reaction, fade_time_s=fade_time_s)
-            self.hub_release.start(t)
+            self.releases.append(ReactionRelease(self.beam, dofs=dofs, reaction=reaction, fade_time_s=fade_time_s))
+            self.releases[-1].start(t)
+        self._rebuild_solver()
+
+    def fade_out_reactions(self, vertices: np.ndarray, reaction: np.ndarray, *, t: float,
+                           fade_time_s: float) -> None:
+        """Apply ``reaction`` ``(n, 3)`` on the translations of the owned local ``vertices`` as a load fading out
+        over ``fade_time_s`` from ``t`` (the reaction of a removed condition, e.g. the crimp's prescribed
+        centrelines); rebuilds the solver."""
+        vertices = np.asarray(vertices, dtype=np.int64)
+        if np.any(vertices >= self.beam.owned_vertices) or np.any(self._hub_mask[vertices] & self.hub_held):
+            raise InputError("fade_out_reactions: owned vertices only, and not the held hub")
+        r = ReactionRelease(self.beam, dofs=self.beam.translation_dofs()[vertices], reaction=reaction,
+                            fade_time_s=fade_time_s)
+        r.start(t)
+        self.releases.append(r)
+        self._rebuild_solver()
+
+    def _rebuild_solver(self) -> None:
+        """A new Newton solver for a new set of conditions or contributions (the contact history is kept)."""
+        snap = self.contact.snapshot()
+        self.solver.destroy()
+        self._trans_local = None
         self.solver = self._make_solver()  # re-attaches the contact (new Dirichlet set)
         self.contact.restore(snap)
 
@@ -232,7 +266,7 @@ class DeviceSystem:
                 "contact": self.contact.snapshot(), "wall_active": self.wall_active.copy(),
                 "increment": self._last_increment,
                 "grip": None if self.grip is None else self.grip.snapshot(),
-                "hub_release": None if self.hub_release is None else self.hub_release.snapshot()}
+                "releases": [r.snapshot() for r in self.releases]}
 
     def restore(self, snap: dict) -> None:
         """Return to a :meth:`snapshot`."""
@@ -243,8 +277,8 @@ class DeviceSystem:
         self._last_increment = snap["increment"]
         if self.grip is not None and snap.get("grip") is not None:
             self.grip.restore(snap["grip"])
-        if self.hub_release is not None and snap.get("hub_release") is not None:
-            self.hub_release.restore(snap["hub_release"])
+        for r, rs in zip(self.releases, snap.get("releases", [])):
+            r.restore(rs)
         if not np.array_equal(self.wall_active, snap["wall_active"]):
             self.wall_active[:] = snap["wall_active"]
             self._apply_wall_exclusions()
@@ -259,8 +293,8 @@ class DeviceSystem:
         if self.grip is not None:
             c = self.catheter
             self.grip.set_time(t, tip_mm=float(tip), axis_point=c.axis_point, axis_direction=c.axis_direction)
-        if self.hub_release is not None:
-            self.hub_release.set_time(t)
+        for r in self.releases:
+            r.set_time(t)
 
     def predict(self, dt: float) -> None:
         """Initial guess of Newton: the last committed increment, scaled to ``dt``.
@@ -418,7 +452,7 @@ class DeviceSystem:
         dynamic step, is what the equilibrium check of a finished deployment
         uses.
         """
-        rb = self._static_residual_beam()
+        rb = self.static_residual_beam()
         mask_b = self.solver.bc_mask[0][: len(rb)]
         total = float(np.sum(rb[~mask_b] ** 2))
         if self.wall is not None:
@@ -433,7 +467,7 @@ class DeviceSystem:
             total += float(np.sum(rw[~mask_w] ** 2))
         return math.sqrt(self.comm.allreduce(total, op=MPI.SUM))
 
-    def _static_residual_beam(self) -> np.ndarray:
+    def static_residual_beam(self) -> np.ndarray:
         """The beam's rows of the static residual (local dofs, nothing masked): internal forces minus contact,
         plus the catheter's grip and the fading hub load."""
         beam = self.beam
@@ -448,8 +482,8 @@ class DeviceSystem:
         if self.grip is not None:
             idx, spring = self.grip.spring_forces()
             np.add.at(rb, beam.translation_dofs()[idx].ravel(), spring.ravel())
-        if self.hub_release is not None and self.hub_release.owned:
-            rb[self.hub_release.hub_dofs_local()] += self.hub_release.load()
+        for r in self.releases:
+            np.add.at(rb, r.dofs.ravel(), r.load().ravel())
         return rb
 
     def info(self, rec) -> StepInfo:
