@@ -122,6 +122,29 @@ def test_the_stages_up_to_the_approach_write_their_outputs_and_checkpoints(stage
     assert "deploy approach done" in (out / "deploy.log").read_text()
 
 
+def test_an_imported_crimped_state_replaces_stage_0(staged, tmp_path):
+    """--crimped-state FILE: the crimp is not run again; the settling from the imported state is the one of the
+    run that crimped it, and the imported state becomes the new run's checkpoint (resume needs no flag)."""
+    comm, root, anatomy, out, m = staged
+    src = out / "checkpoints" / "crimped_state.npz"
+    new = tmp_path / "imported"
+    m2 = _deploy(new, anatomy, "--crimped-state", str(src), "--stop-after", "settle")
+    assert m2["crimped_state_imported"] == str(src.resolve())
+    assert m2["stages"]["crimp"] == m["stages"]["crimp"]  # the record of the run that crimped
+    assert "deploy crimp done" not in (new / "deploy.log").read_text()
+    with open(out / "history.csv") as f:
+        settle = [r for r in csv.DictReader(f) if r["stage"] == "settle"]
+    assert m2["stages"]["settle"]["steps"] == len(settle)
+    assert m2["u_tip_final_mm"] == pytest.approx(float(settle[-1]["u_tip_mm"]), rel=1e-9)
+    assert (new / "checkpoints" / "crimped_state.npz").read_bytes() == src.read_bytes()
+    m3 = _deploy(new, anatomy, "--resume", "--stop-after", "approach")
+    assert m3["stages"]["approach"]["steps"] == m["stages"]["approach"]["steps"]
+    from contour_fenicsx.cli import main
+
+    assert main(["deploy", "--anatomy", str(anatomy), *ARGS, "--crimped-state", str(tmp_path / "none.npz"),
+                 "--out", str(tmp_path / "x")]) == 2
+
+
 @pytest.mark.mpi
 def test_resuming_reproduces_the_approach_and_follows_the_rules(staged, capsys):
     from contour_fenicsx.cli import main

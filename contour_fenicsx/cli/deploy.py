@@ -30,6 +30,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
     p.add_argument("--stop-after", choices=("crimp", "settle", "approach", "blooming", "release"), default=None,
                    help="last stage to run (the metrics describe the state after it; --resume goes on)")
+    p.add_argument("--crimped-state", metavar="FILE", default=None,
+                   help="import this crimped state (checkpoints/crimped_state.npz of an earlier run with the same "
+                        "braid and catheter) instead of crimping: the paper's imported preloaded configuration")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="overrides",
                    help="change one deployment parameter of the preset (DeploymentParameters field, e.g. "
                         "axial_step_mm=0.05); repeatable")

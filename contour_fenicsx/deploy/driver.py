@@ -598,7 +598,19 @@ class Deployment:
                 done = set()  # nothing after a missing crimp can be trusted
                 self.crimp(crimp_file)
                 self._write_stage_meta("crimp")
+        imported = False
+        if self.crimped_state is not None and ck is not None and "crimp" not in done:
+            # the imported state becomes this run's stage 0 (a later --resume needs no --crimped-state)
+            from contour_fenicsx.io.results import atomic_write_bytes
+
+            if self.comm.rank == 0:
+                ck.mkdir(parents=True, exist_ok=True)
+                atomic_write_bytes(ck / "crimped_state.npz", self.crimped_state.read_bytes())
+            self.comm.barrier()
+            crimp_file, imported = ck / "crimped_state.npz", True
         self.place(crimp_file)
+        if imported:
+            self._write_stage_meta("crimp")
         last = max((STAGES.index(s) for s in done if s != "crimp"), default=0)
         if last > 0:
             name = STAGES[last]

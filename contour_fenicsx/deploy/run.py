@@ -135,7 +135,10 @@ def run_from_cli(args, *, out, comm) -> dict:
                  comm.size, ", resuming" if args.resume else "")
         sink = DeploymentOutput(out, comm=comm)
         tic = time.perf_counter()
-        dep = Deployment(params, anatomy, comm=comm, checkpoint_dir=ck, sink=sink)
+        crimped = getattr(args, "crimped_state", None)
+        if crimped is not None and not Path(crimped).is_file():
+            raise InputError(f"--crimped-state {crimped}: no such file (an earlier run's checkpoints/crimped_state.npz)")
+        dep = Deployment(params, anatomy, comm=comm, checkpoint_dir=ck, sink=sink, crimped_state=crimped)
         try:
             metrics = dep.run(resume=args.resume, stop_after=getattr(args, "stop_after", None))
         finally:
@@ -144,6 +147,7 @@ def run_from_cli(args, *, out, comm) -> dict:
         sink.write_history()
         metrics["anatomy"] = anatomy.name
         metrics["resumed"] = bool(args.resume)
+        metrics["crimped_state_imported"] = None if crimped is None else str(Path(crimped).resolve())
         metrics["wall_time_this_run_s"] = time.perf_counter() - tic
         out.write_json("metrics.json", metrics)
         out.write_json("parameters.json", params.as_dict())
