@@ -131,6 +131,36 @@ def test_a_gradual_pole_release_applies_the_hub_reaction_and_fades_it_out(comm):
     assert moved[0.5] < 0.5 * moved[0.0]
 
 
+@pytest.mark.mpi
+def test_the_newton_cap_is_looser_for_vertices_with_no_contact_partner(comm):
+    """A 10 um update of a vertex with no contact partner passes under a 15 um free cap and is scaled to the
+    3.75 um cap otherwise; a vertex squeezed against the catheter keeps the tight cap."""
+    from mpi4py import MPI
+
+    system = _crimped_a_little(comm)
+    body = system.wires
+    own = body.n_owned_nodes
+    near = system.contact.nodes_near_contact()[system.contact.body_node_ids(body)[:own]]
+    counts = comm.allreduce(np.array([np.count_nonzero(near), np.count_nonzero(~near)]), op=MPI.SUM)
+    assert counts[0] > 0 and counts[1] > 0  # pressed on the catheter, and on the axis next to the hub
+    gi = system.solver.layout.global_index[0]
+    cap = 0.25 * R_WIRE
+    for flag in (False, True):
+        mine = np.flatnonzero(near == flag)
+        rank = comm.allreduce(comm.rank if len(mine) else comm.size, op=MPI.MIN)
+        y = system.solver.x.duplicate()
+        y.zeroEntries()
+        if comm.rank == rank:
+            y.setValues(gi[body.node_dofs[mine[0]]].astype(np.int32), [0.01, 0.0, 0.0])
+        y.assemble()
+        for free_cap, expected in ((0.0, cap / 0.01), (R_WIRE, cap / 0.01 if flag else 1.0)):
+            system.max_translation_update_mm, system.free_translation_update_mm = cap, free_cap
+            system._trans_local = None
+            assert system._limit_update(y) == pytest.approx(expected, rel=1e-12), (flag, free_cap)
+        y.destroy()
+    system.destroy()
+
+
 def _by_input_index(comm, beam, values):
     k = np.concatenate(comm.allgather(beam.vertex_input_index[: beam.owned_vertices]))
     v = np.concatenate(comm.allgather(values[: beam.owned_vertices]))
