@@ -495,9 +495,9 @@ class Deployment:
         s = self.schedule
         T = self.p.approach_time_s
         s.t["approach"] = (self.t, self.t + T)
-        self.system.use_predictor = self.p.approach_predictor
+        self.system.use_predictor = self.system.rigid_prediction = self.p.approach_predictor
         self._run_stage("approach", self.t + T, self.p.axial_step_mm * 10 * T / s.approach_mm)
-        self.system.use_predictor = False
+        self.system.use_predictor = self.system.rigid_prediction = False
 
     def blooming(self) -> None:
         """Stage 3: sheath retraction while the hub follows the pusher's path (eq. 15), then a hold.

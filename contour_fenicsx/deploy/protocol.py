@@ -145,11 +145,15 @@ class DeploymentParameters:
         blooming_predictor: Start each Newton solve of the blooming from the
             last accepted increment scaled to the step
             (:meth:`~contour_fenicsx.deploy.system.DeviceSystem.predict`).
-        approach_predictor: The same for the approach, whose steps are one
-            rigid translation of device and catheter: from the committed
-            state the grip springs meet the hub's prescribed jump, and with
-            the cap on vertex translations per Newton iteration a 0.05 mm
-            step needs more than 12 iterations (the step is cut).
+        approach_predictor: Start each Newton solve of the approach from the
+            rigid translation of the device by the hub's increment (its steps
+            are one rigid translation of device and catheter): from the
+            committed state the grip springs meet the hub's prescribed jump,
+            and with the cap on vertex translations per Newton iteration a
+            0.05 mm step needs more than 12 iterations (the step is cut).
+            Case I, 2 x 12: 2 steps and 8 Newton iterations (4.1 s), against
+            8 steps with 4 cuts and 78 iterations (22.5 s) with the
+            last-increment predictor of the blooming.
         forced_step_residual_N, forced_step_below_s: A step that Newton does
             not converge at step sizes below ``forced_step_below_s`` is
             accepted when its residual is at most ``forced_step_residual_N``

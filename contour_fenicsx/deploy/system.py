@@ -113,6 +113,8 @@ class DeviceSystem:
         self.free_translation_update_mm = float(free_translation_update_mm)
         self._trans_local = None
         self.use_predictor = bool(predictor)
+        #: With :attr:`use_predictor`: predict a rigid translation by the hub's increment (see :meth:`predict`).
+        self.rigid_prediction = False
         self._last_increment = None
         self.wall = wall
         self.comm = beam.comm
@@ -296,15 +298,28 @@ class DeviceSystem:
         for r in self.releases:
             r.set_time(t)
 
-    def predict(self, dt: float) -> None:
+    def predict(self, dt: float, *, t: float | None = None) -> None:
         """Initial guess of Newton: the last committed increment, scaled to ``dt``.
 
         Translations, rotation increments and the wall unknown are
         extrapolated linearly from the last accepted step (a consistent pair
         of displacement and rotation increments). For smooth motions
         (crimping, retraction, sliding) this removes most of the first
-        residual; before the first step nothing is predicted.
+        residual; before the first step nothing is predicted. With
+        :attr:`rigid_prediction` (the approach, a rigid translation of device
+        and catheter) every wire vertex is moved by the hub's prescribed
+        increment from ``t - dt`` to ``t`` instead, rotations and wall
+        unchanged.
         """
+        if self.rigid_prediction and t is not None:
+            b = self.beam
+            w = b.w.x.array.reshape(-1, 6)
+            d = np.asarray(self.hub_path(t), float) - np.asarray(self.hub_path(t - dt), float)
+            w[:, :3] = b.u_n.x.array.reshape(-1, 6)[:, :3] + d[None, :]
+            w[:, 3:] = 0.0
+            if self.wall is not None:
+                self.wall.U.x.array[:] = self.wall.U_n.x.array
+            return
         if self._last_increment is None:
             return
         ratio = dt / self._last_increment["dt"]
@@ -327,7 +342,7 @@ class DeviceSystem:
         """Solve the state at ``t`` from the committed state at ``t - dt``."""
         self.prepare(t, dt)
         if self.use_predictor:
-            self.predict(dt)
+            self.predict(dt, t=t)
         tic = time.perf_counter()
         c0 = self._contact_time()
         report = self.solver.solve()
