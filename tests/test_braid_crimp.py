@@ -102,12 +102,16 @@ def test_wire_lengths_are_kept(quick):
     _assert_wire_lengths_kept(*quick)
 
 
-def test_no_two_wires_overlap_outside_the_pole_zones(quick):
-    g, cs = quick
-    d = g.params.wire_diameter_mm
+def _free_cells(g):
+    """(wire diameter, the cells with both vertices outside the pole zones, the wire of each)."""
     free = g.vertex_tag == 0
     c = g.cells[free[g.cells[:, 0]] & free[g.cells[:, 1]]]
-    wire = g.wire[c[:, 0]]
+    return g.params.wire_diameter_mm, c, g.wire[c[:, 0]]
+
+
+def test_no_two_wires_overlap_outside_the_pole_zones(quick):
+    g, cs = quick
+    d, c, wire = _free_cells(g)
     mid = 0.5 * (cs.x[c[:, 0]] + cs.x[c[:, 1]])
     from scipy.spatial import cKDTree
 
@@ -204,10 +208,7 @@ def test_no_two_wires_of_the_full_braid_overlap_outside_the_pole_zones(full):
     g, cs = full
     from scipy.spatial import cKDTree
 
-    d = g.params.wire_diameter_mm
-    free = g.vertex_tag == 0
-    c = g.cells[free[g.cells[:, 0]] & free[g.cells[:, 1]]]
-    wire = g.wire[c[:, 0]]
+    d, c, wire = _free_cells(g)
     a, b = cs.x[c[:, 0]], cs.x[c[:, 1]]
     mid = 0.5 * (a + b) - cs.hub
     # two cells closer than D have midpoints within D + h_i + h_j, axially and across, with h the cells' half
