@@ -124,8 +124,9 @@ class DeploymentParameters:
             while the residual still halves every four iterations
             (``SolverOptions.extra_iterations``): with the cap on vertex
             translations the iterates of a blooming step converge linearly
-            (measured on Case I, 2 x 12: all cut steps of the first 2.7 mm of
-            blooming stopped at 12 iterations, most still converging). 0: off.
+            (measured on Case I, 2 x 12: all 8 cut steps of the first 2.7 mm
+            of blooming stopped at 12 iterations, some of them still
+            converging). 0: off.
         dt_min_s: Smallest step before a stage gives up (with a diagnostic).
         newton_line_search: SNES line search of the coupled Newton solve.
         max_translation_update_wire_radii: Largest translation of a wire

@@ -127,8 +127,8 @@ class SolverOptions:
             Newton converges linearly while the cap is active, and a step
             cut after ``max_iterations`` throws away iterations that were
             about to converge (measured in the blooming of the 2 x 12 braid
-            on Case I: residuals falling by a third per iteration when the
-            limit was reached). 0: off.
+            on Case I: one cut step's residual fell from 0.27 to 0.03 N over
+            its last four iterations). 0: off.
         extra_progress: See ``extra_iterations``.
         matrix_type: ``"aij"`` (default) or ``"baij"``: a blocked matrix with
             the block size of the unknown's space, assembled from the single
