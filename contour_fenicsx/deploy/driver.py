@@ -367,7 +367,7 @@ class Deployment:
         self.t = T
         # the prescribed centrelines' reactions (the wires held on the crimped shape) fade out over the first
         # half of the settling instead of coming free in its first step
-        own = np.flatnonzero(~system._hub_mask[: beam.owned_vertices])
+        own = system.owned_vertices_except_hub()
         reaction = system.static_residual_beam()[beam.translation_dofs()[own]]
         system.fade_out_reactions(own, reaction, t=T, fade_time_s=0.5 * p.crimp_settle_time_s)
         self._run_stage("crimp", T + p.crimp_settle_time_s, p.crimp_settle_time_s / 10,

@@ -284,5 +284,4 @@ class ReactionRelease:
         self.t0 = float(snap["t0"])
         self.weight = float(snap["weight"])
         self.reaction = np.array(snap["reaction"], dtype=float)
-        if "dofs" in snap:
-            self.dofs = np.array(snap["dofs"], dtype=np.int64)
+        self.dofs = np.array(snap["dofs"], dtype=np.int64)

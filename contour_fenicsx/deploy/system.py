@@ -201,13 +201,15 @@ class DeviceSystem:
             k = next(i for i, ui in enumerate(self.solver.u) if ui is self.beam.w)
             gd = self.solver.layout.global_index[k][body.node_dofs[:own]]
             self._trans_local = (gd - lo).astype(np.int64)
+            self._wire_gid_owned = self.contact.body_node_ids(body)[:own]
         a = y.getArray(readonly=True)
         d = np.linalg.norm(a[self._trans_local], axis=1) if len(self._trans_local) else np.zeros(0)
         cap, free_cap = self.max_translation_update_mm, self.free_translation_update_mm
         if free_cap > cap:
-            near = self.contact.nodes_near_contact()[self.contact.body_node_ids(body)[:own]]
-            m_near = self.comm.allreduce(float(d[near].max(initial=0.0)), op=MPI.MAX)
-            m_free = self.comm.allreduce(float(d[~near].max(initial=0.0)), op=MPI.MAX)
+            near = self.contact.nodes_near_contact()[self._wire_gid_owned]
+            m = np.array([d[near].max(initial=0.0), d[~near].max(initial=0.0)])
+            self.comm.Allreduce(MPI.IN_PLACE, m, op=MPI.MAX)
+            m_near, m_free = float(m[0]), float(m[1])
             return min(1.0, cap / m_near if m_near > 0 else 1.0, free_cap / m_free if m_free > 0 else 1.0)
         m = self.comm.allreduce(float(d.max(initial=0.0)), op=MPI.MAX)
         return 1.0 if m <= cap else cap / m
@@ -462,17 +464,17 @@ class DeviceSystem:
         """2-norm of the *static* residual at the current state (N and N mm, collective).
 
         Beam and wall internal forces (no inertia, no damping), minus contact
-        forces, the catheter's grip and the fading hub load, on every dof that is not prescribed:
+        forces, the catheter's grip and the fading reaction loads, on every dof that is not prescribed:
         zero at a state of rest. This, not the last Newton residual of a
         dynamic step, is what the equilibrium check of a finished deployment
         uses.
         """
-        rb = self.static_residual_beam()
+        f = self.contact.nodal_forces()  # force on each contact node, N
+        rb = self.static_residual_beam(nodal_forces=f)
         mask_b = self.solver.bc_mask[0][: len(rb)]
         total = float(np.sum(rb[~mask_b] ** 2))
         if self.wall is not None:
             rw = self.wall.static_residual_array()
-            f = self.contact.nodal_forces()
             body = self.walls[0]
             gidw = self.contact.body_node_ids(body)
             ndw = body.node_dofs
@@ -482,24 +484,28 @@ class DeviceSystem:
             total += float(np.sum(rw[~mask_w] ** 2))
         return math.sqrt(self.comm.allreduce(total, op=MPI.SUM))
 
-    def static_residual_beam(self) -> np.ndarray:
+    def static_residual_beam(self, *, nodal_forces: np.ndarray | None = None) -> np.ndarray:
         """The beam's rows of the static residual (local dofs, nothing masked): internal forces minus contact,
-        plus the catheter's grip and the fading hub load."""
+        plus the catheter's grip and the fading reaction loads (collective). ``nodal_forces``: the contact's
+        :meth:`~contour_fenicsx.contact.ContactContribution.nodal_forces` if already at hand."""
         beam = self.beam
-        r = beam.residual_array("static").reshape(-1, 6)
-        f = self.contact.nodal_forces()  # force on each contact node, N
+        f = self.contact.nodal_forces() if nodal_forces is None else nodal_forces
         own_b = beam.n_nodes_owned
         gid = self.contact.body_node_ids(self.wires)
         nd = self.wires.node_dofs
-        rb = r.reshape(-1).copy()
+        rb = beam.residual_array("static").reshape(-1).copy()
         own = np.flatnonzero(nd[:, 0] < 6 * own_b)
         np.subtract.at(rb, nd[own].ravel(), f[gid[own]].ravel())
         if self.grip is not None:
             idx, spring = self.grip.spring_forces()
             np.add.at(rb, beam.translation_dofs()[idx].ravel(), spring.ravel())
-        for r in self.releases:
-            np.add.at(rb, r.dofs.ravel(), r.load().ravel())
+        for rel in self.releases:
+            np.add.at(rb, rel.dofs.ravel(), rel.load().ravel())
         return rb
+
+    def owned_vertices_except_hub(self) -> np.ndarray:
+        """Local indices of the owned beam vertices other than the hub."""
+        return np.flatnonzero(~self._hub_mask[: self.beam.owned_vertices])
 
     def info(self, rec) -> StepInfo:
         """History values of the last committed step (collective)."""
