@@ -37,6 +37,17 @@ class ConvergenceError(ContourError, RuntimeError):
         self.diagnostics = dict(diagnostics or {})
 
 
+class RunStopped(ContourError):
+    """A long run stopped on purpose (a wall-time limit, a termination signal) with its state checkpointed.
+
+    Not a failure of the computation: the message says where the state is kept and how to continue
+    (``--resume``). Exit status 75 (``EX_TEMPFAIL``: try again later), which batch scripts can test for to
+    queue the next job.
+    """
+
+    exit_code = 75
+
+
 def require(condition: bool, message: str) -> None:
     """Raise :class:`InputError` with ``message`` unless ``condition`` holds."""
     if not condition:

@@ -177,6 +177,77 @@ def test_resuming_reproduces_the_approach_and_follows_the_rules(staged, capsys):
         assert _deploy(again, anatomy, "--resume", "--stop-after", "approach", "--friction", "r")["friction"] == "r"
 
 
+def _deploy_code(out: Path, anatomy: Path, *extra: str) -> int:
+    from contour_fenicsx.cli import main
+
+    return main(["deploy", "--anatomy", str(anatomy), *ARGS, "--out", str(out), *extra])
+
+
+@pytest.mark.mpi
+def test_a_run_stopped_inside_a_stage_resumes_from_its_partial_checkpoint(staged, capsys):
+    """--max-wall-time 0 stops after the crimp, then after each step, with a partial checkpoint (exit status
+    75); resuming goes on with the same steps: the state, the stage records and the history are those of the
+    uninterrupted run, and no partial checkpoint is left once the stages have finished."""
+    comm, root, anatomy, out, m = staged
+    run = root / "stopped"
+    assert _deploy_code(run, anatomy, "--stop-after", "approach", "--max-wall-time", "0") == 75
+    ck = run / "checkpoints"
+    assert (ck / "crimp.json").is_file() and not list(ck.glob("settle*"))
+    assert "continue with --resume" in capsys.readouterr().err or comm.rank != 0
+    for k in (1, 2):  # one settling step each
+        assert _deploy_code(run, anatomy, "--stop-after", "approach", "--max-wall-time", "0", "--resume") == 75
+        part = json.loads((ck / "settle.partial.json").read_text())
+        assert part["record"]["steps"] == k and not (ck / "settle.json").exists()
+        assert len(list(ck.glob(f"settle.partial.rank*of{comm.size}.pkl"))) == comm.size
+    m2 = _deploy(run, anatomy, "--stop-after", "approach", "--resume")
+    assert not list(ck.glob("*.partial.*"))
+    with open(out / "history.csv") as f, open(run / "history.csv") as g:
+        a, b = list(csv.DictReader(f)), list(csv.DictReader(g))
+    if comm.size > 1:
+        # MUMPS's parallel factorization is not bitwise reproducible: two fresh two-rank runs of this command
+        # ended 1.9e-6 mm apart in u_tip, 1.6e-6 apart (relative) in kinetic energy and 6 % apart in the largest
+        # penetration (measured); the resumed run must stay within that spread
+        for key in ("u_tip_final_mm", "hub_height_above_neck_mm"):
+            assert m2[key] == pytest.approx(m[key], abs=2e-5), key
+        assert m2["kinetic_energy_final"] == pytest.approx(m["kinetic_energy_final"], rel=1e-3)
+        assert [r["stage"] for r in b if r["stage"] == "crimp"] == [r["stage"] for r in a if r["stage"] == "crimp"]
+        return
+    for key in ("u_tip_final_mm", "max_penetration_mm", "hub_height_above_neck_mm", "kinetic_energy_final"):
+        assert m2[key] == pytest.approx(m[key], rel=1e-9, abs=1e-15), key
+    for s in STAGES_FAST:
+        for key in ("steps", "cuts", "newton_iterations", "t_end"):
+            assert m2["stages"][s][key] == m["stages"][s][key], (s, key)
+    assert [r["time_s"] for r in a] == [r["time_s"] for r in b]
+    assert [r["newton_iterations"] for r in a] == [r["newton_iterations"] for r in b]
+
+
+def test_a_partial_checkpoint_of_the_release_fixes_its_parameters(staged, tmp_path):
+    """Like a finished release, a partial one refuses a resume with other friction (delete release.*)."""
+    from contour_fenicsx.deploy.protocol import preset
+    from contour_fenicsx.deploy.run import _prepare_checkpoints
+    from contour_fenicsx.errors import InputError
+
+    comm, root, anatomy, out, m = staged
+    ck = tmp_path / "checkpoints"
+    shutil.copytree(out / "checkpoints", ck)
+    base = dict(wires_per_layer=4, release_height_mm=1.0, friction="p1", crimp_settle_time_s=0.0005)
+    (ck / "release.partial.json").write_text("{}")
+    with pytest.raises(InputError, match=r"friction.*release\.\*"):
+        _prepare_checkpoints(ck, preset("quick", **dict(base, friction="r")), resume=True, comm=MPI.COMM_SELF)
+    _prepare_checkpoints(ck, preset("quick", **base), resume=True, comm=MPI.COMM_SELF)
+
+
+def test_bad_checkpoint_and_wall_time_options_are_refused(tmp_path):
+    from contour_fenicsx.deploy.driver import Deployment
+    from contour_fenicsx.deploy.protocol import preset
+    from contour_fenicsx.errors import InputError
+
+    for kw in (dict(checkpoint_every_s=-1.0), dict(checkpoint_every_s=float("nan")), dict(max_wall_time_s=-5.0)):
+        with pytest.raises(InputError, match="seconds"):
+            Deployment(preset("quick"), None, comm=MPI.COMM_SELF, **kw)
+    assert _deploy_code(tmp_path / "x", tmp_path, "--max-wall-time", "-1") == 2
+
+
 #: The whole deployment (slow), serially and under MPI. Its fixture and the one-rank reference run of the
 #: two-rank comparison take longer than the suite's default per-test timeout. (Before the hub's reaction
 #: faded out at the pole release, one of three two-rank runs stopped at its first step, and these checks

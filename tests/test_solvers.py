@@ -207,6 +207,25 @@ def test_stepper_cuts_restores_and_grows():
     assert abs(m.x - 1.0) < 1e-12
 
 
+def test_stepper_on_step_sees_the_next_step_size_and_a_restart_with_it_takes_the_same_steps():
+    """A checkpoint written in on_step saves ``stepper.dt``; a stepper started from that state and step size
+    goes on exactly as the uninterrupted one (what the deployment's partial checkpoints rely on)."""
+    m = _ToyModel()
+    st = AdaptiveStepper(m, StepperOptions(dt_initial=0.01, dt_min=1e-3, dt_max=0.5))  # steps > 0.3 are cut
+    seen = []
+    st.on_step = lambda rec: seen.append((rec.t, rec.dt, rec.cuts, st.dt))
+    full = st.run(0.0, 2.0)
+    # st.dt is the next step tried (taken unless it is cut, or shortened by the end of the interval)
+    assert all(d == prev[3] * 0.5 ** c for prev, (_, d, c, _) in zip(seen[:-2], seen[1:-1]))
+    assert any(c for _, _, c, _ in seen)
+    assert seen[0][3] == pytest.approx(0.015)  # already grown after the easy first step
+    t_k, _, _, dt_k = seen[2]
+    m2 = _ToyModel()
+    m2.x = t_k ** (1 / 3)
+    rest = AdaptiveStepper(m2, StepperOptions(dt_initial=dt_k, dt_min=1e-3, dt_max=0.5)).run(t_k, 2.0)
+    assert [(r.t, r.dt) for r in rest] == [(r.t, r.dt) for r in full[3:]]
+
+
 def test_stepper_gives_up_below_dt_min():
     m = _ToyModel()
     m.step = lambda t, dt: SolveReport(False, -3, "DIVERGED", 5, [1.0, 2.0])

@@ -124,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from contour_fenicsx.errors import ContourError
+    from contour_fenicsx.errors import ContourError, RunStopped
     from contour_fenicsx.log import configure
 
     comm = None
@@ -156,6 +156,11 @@ def _run(args: argparse.Namespace) -> int:
                     sys.stderr.write(f"{PROG}: verification did not pass (see the JSON for the errors)\n")
         except KeyboardInterrupt:
             return _fail("interrupted", 130, comm)
+        except RunStopped as exc:  # collective and on purpose: every rank returns, none aborts the others
+            if comm is None or comm.rank == 0:
+                sys.stderr.write(f"{PROG}: {exc}\n")
+                sys.stderr.flush()
+            return exc.exit_code
         except ContourError as exc:
             if getattr(args, "debug", False):
                 traceback.print_exc()

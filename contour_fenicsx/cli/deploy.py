@@ -33,6 +33,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--crimped-state", metavar="FILE", default=None,
                    help="import this crimped state (checkpoints/crimped_state.npz of an earlier run with the same "
                         "braid and catheter) instead of crimping: the paper's imported preloaded configuration")
+    p.add_argument("--checkpoint-every", type=float, default=600.0, metavar="SECONDS",
+                   help="inside a stage, save a partial checkpoint when this much wall time has passed since the "
+                        "last one (default 600; 0: after every step); --resume continues from it")
+    p.add_argument("--max-wall-time", type=float, default=None, metavar="SECONDS",
+                   help="stop after the first step that ends this long after the start, with a partial "
+                        "checkpoint, exit status 75 (for batch jobs; continue with --resume). SIGTERM stops the "
+                        "same way")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="overrides",
                    help="change one deployment parameter of the preset (DeploymentParameters field, e.g. "
                         "axial_step_mm=0.05); repeatable")

@@ -144,10 +144,27 @@ class Deployment:
             ``snapshot(stage, t, deployment)`` every ``output_every`` steps and
             at the end of each stage, and ``stage_done(record)`` (output
             writers); optional.
+        checkpoint_every_s: Inside a stage (after the crimp), a partial
+            checkpoint of the committed state is written when this much wall
+            time has passed since the last one (0: after every step); a
+            resumed run continues from it with the same steps. Needs
+            ``checkpoint_dir``.
+        max_wall_time_s: Stop after the first step that ends this long after
+            the start (wall time, s), with a partial checkpoint
+            (:class:`~contour_fenicsx.errors.RunStopped`); ``None``: no limit.
+            For batch jobs with a time limit: resume in the next job.
+
+    Stopping: :attr:`stop_requested` set to True (the command line does it on
+    SIGTERM) stops the run in the same way after the current step.
     """
 
     def __init__(self, params: DeploymentParameters, anatomy=None, *, comm, checkpoint_dir: Path | None = None,
-                 crimped_state: Path | None = None, sink=None) -> None:
+                 crimped_state: Path | None = None, sink=None, checkpoint_every_s: float = 600.0,
+                 max_wall_time_s: float | None = None) -> None:
+        if not (math.isfinite(checkpoint_every_s) and checkpoint_every_s >= 0):
+            raise InputError(f"checkpoint_every_s must be a number of seconds >= 0, got {checkpoint_every_s!r}")
+        if max_wall_time_s is not None and not (math.isfinite(max_wall_time_s) and max_wall_time_s >= 0):
+            raise InputError(f"max_wall_time_s must be a number of seconds >= 0 (or None), got {max_wall_time_s!r}")
         if anatomy is not None and anatomy.neck is None:
             raise InputError("the deployment needs an anatomy with a neck (neck plane and rim); import the surface "
                              "with `contour-fenicsx anatomy --neck-point ... --neck-normal ...`")
@@ -172,6 +189,13 @@ class Deployment:
         #: Where the pusher lets the hub go (the monitored pole's reference, see :meth:`place`).
         self.hub_release_point: np.ndarray | None = None
         self.tic = time.perf_counter()
+        self.checkpoint_every_s = float(checkpoint_every_s)
+        self.max_wall_time_s = None if max_wall_time_s is None else float(max_wall_time_s)
+        #: Set (e.g. by a SIGTERM handler) to stop after the current step with a partial checkpoint.
+        self.stop_requested = False
+        self._last_partial = time.perf_counter()
+        self._segments: dict[str, int] = {}  # stage -> index of its last _run_stage call
+        self._pending: dict | None = None  # the partial checkpoint being resumed (until its segment starts)
         self.size_warning: str | None = None
         if anatomy is not None:
             self.check_sizes()
@@ -255,10 +279,28 @@ class Deployment:
     def _run_stage(self, name: str, t1: float, dt_max: float, *, dt_initial: float | None = None,
                    record: StageRecord | None = None) -> StageRecord:
         """Step the system from ``self.t`` to ``t1``; the figures go into ``record`` (appended to
-        :attr:`records` and reported to the sink) or, if given, are added to it (the caller finishes it)."""
+        :attr:`records` and reported to the sink) or, if given, are added to it (the caller finishes it).
+
+        The calls of one stage are its *segments* (the blooming: the pusher's path, then the hold). A run
+        resumed from a partial checkpoint skips the segments that had ended before it was written (``self.t``
+        jumps to their end) and continues the one it was written in with the step size it had then.
+        """
         system = self.system
         rec = record if record is not None else StageRecord(name=name, t_start=self.t)
-        span = t1 - self.t
+        seg = self._segments[name] = self._segments.get(name, -1) + 1
+        t_seg = self.t
+        pend = self._pending
+        if pend is not None and pend["stage"] == name:
+            if seg < pend["segment"]:
+                self.t = t1  # this segment had ended before the partial checkpoint
+                return rec
+            if abs(t1 - pend["t1"]) > 1e-9 * max(1.0, abs(t1)):
+                raise InputError(f"the partial checkpoint of stage {name!r} ends its segment at t={pend['t1']:.9g} s, "
+                                 f"this run at {t1:.9g} s: it was written by other code; delete "
+                                 f"{self.checkpoint_dir}/{name}.partial.* to rerun the stage from its start")
+            t_seg, self.t, dt_initial = float(pend["t_segment_start"]), float(pend["t"]), float(pend["dt_next"])
+            self._pending = None
+        span = t1 - t_seg
         dt_max = min(dt_max, span)
         opts = StepperOptions(dt_initial=min(dt_initial or dt_max, dt_max), dt_min=min(self.p.dt_min_s, dt_max),
                               dt_max=dt_max, grow=1.5, shrink=0.5, easy_iterations=6,
@@ -286,13 +328,16 @@ class Deployment:
                 self.log.info("deploy %s: t=%.4g/%.4g s, %d steps, dt=%.2e, %d Newton its, u_tip=%.3f mm, "
                               "A_contact=%.3g mm^2, penetration %.2e mm", name, r.t, t1, rec.steps, r.dt,
                               r.iterations, row["u_tip_mm"], row["A_contact_mm2"], row["max_penetration_mm"])
+            self._after_step(name, rec, t=r.t, segment=seg, t_segment_start=t_seg, t1=t1, dt_next=stepper.dt,
+                             wall_s=time.perf_counter() - tic, newton=system.newton_iterations - n0)
 
         stepper = AdaptiveStepper(system, opts, label=f"deploy {name}", on_step=on_step)
         try:
             stepper.run(self.t, t1)
         except ConvergenceError as exc:
-            last = (f"the checkpoint of the last finished stage in {self.checkpoint_dir}"
-                    if self.checkpoint_dir is not None else "not kept (no checkpoint folder)")
+            last = (f"the checkpoint of the last finished stage or the last partial checkpoint in "
+                    f"{self.checkpoint_dir}" if self.checkpoint_dir is not None
+                    else "not kept (no checkpoint folder)")
             raise ConvergenceError(
                 f"deployment stage {name!r} diverged at t={system.beam.t:.6g} s: {exc}. The last good state is "
                 f"{last}. Try more device damping (rayleigh_alpha_per_s), a larger contact smoothing "
@@ -304,6 +349,77 @@ class Deployment:
         if record is None:
             self._finish(rec)
         return rec
+
+    # ------------------------------------------------------------ partial checkpoints
+    def _after_step(self, name: str, rec: StageRecord, *, t: float, segment: int, t_segment_start: float,
+                    t1: float, dt_next: float, wall_s: float, newton: int) -> None:
+        """After an accepted step: a partial checkpoint when one is due, and the stop (collective).
+
+        Not inside the crimp (stage 0 builds its system in the braid frame and is checkpointed as a whole
+        by the crimped-state file): a stop requested there takes effect once it has finished.
+        """
+        if name == "crimp":
+            return
+        ck = self.checkpoint_dir
+        save, stop = self._due(partial=ck is not None)
+        if ck is not None and (save or stop):
+            r = rec.as_dict()
+            r["wall_time_s"] += wall_s
+            r["newton_iterations"] += newton
+            done = [x.name for x in self.records]
+            meta = {"t": t, "segment": segment, "t_segment_start": t_segment_start, "t1": t1, "dt_next": dt_next,
+                    "record": r, "after": done[-1] if done else None,
+                    "after_t": self.records[-1].t_end if self.records else None,
+                    "records": [x.as_dict() for x in self.records],
+                    "schedule": None if self.schedule is None else self.schedule.as_dict(), "history": self.history}
+            self._drop_partials([name])  # the metadata goes first: a half-written checkpoint is never read
+            save_stage_checkpoint(ck, f"{name}.partial", self.system, comm=self.comm, meta=meta)
+            self._last_partial = time.perf_counter()
+        if stop:
+            self._stop(f"in stage {name!r}", t)
+
+    def _due(self, *, partial: bool) -> tuple[bool, bool]:
+        """(a partial checkpoint is due, the run must stop), agreed by all ranks."""
+        now = time.perf_counter()
+        flags = np.array([partial and now - self._last_partial >= self.checkpoint_every_s,
+                          self.stop_requested or (self.max_wall_time_s is not None
+                                                  and now - self.tic >= self.max_wall_time_s)], dtype=np.int32)
+        self.comm.Allreduce(MPI.IN_PLACE, flags, op=MPI.MAX)
+        return bool(flags[0]), bool(flags[1])
+
+    def _stop(self, why_stage: str, t: float) -> None:
+        """Raise :class:`~contour_fenicsx.errors.RunStopped` (the state at ``t`` is checkpointed, if anywhere)."""
+        from contour_fenicsx.errors import RunStopped
+
+        ck = self.checkpoint_dir
+        why = "on request (signal)" if self.stop_requested else f"at the wall-time limit ({self.max_wall_time_s:g} s)"
+        where = (f"the state is saved in {ck}; continue with --resume" if ck is not None
+                 else "the state is not kept (no checkpoint folder)")
+        raise RunStopped(f"deployment stopped {why} {why_stage} at t={t:.6g} s: {where}")
+
+    def _drop_partials(self, names) -> None:
+        """Remove the partial checkpoints of these stages (collective; the metadata file first)."""
+        ck = self.checkpoint_dir
+        if ck is None:
+            return
+        if self.comm.rank == 0:
+            for n in names:
+                (ck / f"{n}.partial.json").unlink(missing_ok=True)
+        self.comm.barrier()
+        for n in names:
+            for f in ck.glob(f"{n}.partial.rank{self.comm.rank}of*.pkl"):
+                f.unlink(missing_ok=True)
+        self.comm.barrier()
+
+    def _resuming(self, name: str) -> bool:
+        """True while a partial checkpoint of stage ``name`` is being resumed (its segment not yet reached)."""
+        return self._pending is not None and self._pending["stage"] == name
+
+    def _stage_record(self, name: str) -> StageRecord:
+        """The record of a stage starting now, or that of the partial checkpoint being resumed."""
+        if self._resuming(name):
+            return StageRecord(**self._pending["record"])
+        return StageRecord(name=name, t_start=self.t)
 
     def _finish(self, rec: StageRecord) -> None:
         self.records.append(rec)
@@ -486,18 +602,22 @@ class Deployment:
     def settle(self) -> None:
         """Stage 1: the imported state settles in the catheter while the wall comes to rest."""
         s = self.schedule
-        t1 = self.t + self.p.settle_time_s
-        s.t["settle"] = (self.t, t1)
-        self._run_stage("settle", t1, self.p.settle_time_s / 4)
+        rec = self._stage_record("settle")
+        t1 = rec.t_start + self.p.settle_time_s
+        s.t["settle"] = (rec.t_start, t1)
+        self._run_stage("settle", t1, self.p.settle_time_s / 4, record=rec)
+        self._finish(rec)
 
     def approach(self) -> None:
         """Stage 2: catheter and device move along the neck axis until the tip is at the release height."""
         s = self.schedule
         T = self.p.approach_time_s
-        s.t["approach"] = (self.t, self.t + T)
+        rec = self._stage_record("approach")
+        s.t["approach"] = (rec.t_start, rec.t_start + T)
         self.system.use_predictor = self.system.rigid_prediction = self.p.approach_predictor
-        self._run_stage("approach", self.t + T, self.p.axial_step_mm * 10 * T / s.approach_mm)
+        self._run_stage("approach", rec.t_start + T, self.p.axial_step_mm * 10 * T / s.approach_mm, record=rec)
         self.system.use_predictor = self.system.rigid_prediction = False
+        self._finish(rec)
 
     def blooming(self) -> None:
         """Stage 3: sheath retraction while the hub follows the pusher's path (eq. 15), then a hold.
@@ -510,17 +630,18 @@ class Deployment:
         """
         s = self.schedule
         T = self.p.blooming_time_s
-        s.t["blooming"] = (self.t, self.t + T)
+        rec = self._stage_record("blooming")
+        t0 = rec.t_start
+        s.t["blooming"] = (t0, t0 + T)
         travel = abs(s.blooming_hub_mm - s.blooming_tip_mm)  # tip travel relative to the device
         self.system.use_predictor = self.p.blooming_predictor
-        rec = StageRecord(name="blooming", t_start=self.t)
-        self._run_stage("blooming", self.t + T, self.p.axial_step_mm * T / travel,
+        self._run_stage("blooming", t0 + T, self.p.axial_step_mm * T / travel,
                         dt_initial=0.1 * self.p.axial_step_mm * T / travel, record=rec)
         self.system.use_predictor = False
         if self.p.hold_time_s > 0:
             # the pusher stops at its final position; the device comes to rest with the hub held
             H = self.p.hold_time_s
-            self._run_stage("blooming", self.t + H, 0.25 * H, dt_initial=0.005 * H, record=rec)
+            self._run_stage("blooming", t0 + T + H, 0.25 * H, dt_initial=0.005 * H, record=rec)
             self.log.info("deploy blooming: held %.3g s at the final pusher position, static residual %.2e N",
                           H, self.system.equilibrium_residual())
         self._finish(rec)
@@ -550,21 +671,23 @@ class Deployment:
         """
         p = self.p
         system = self.system
-        self._release_hub()
+        rec = self._stage_record("release")
+        t_start = rec.t_start
+        if not self._resuming("release"):  # (a resumed release has its hub freed and laws set by run())
+            self._release_hub()
+            self._release_laws()
         # Newton from the committed state: the last increment is the pusher's, a poor guess once the hub
         # is free (and a run resumed from the blooming checkpoint must take the same path)
         system.use_predictor = False
-        self._release_laws()
         if self.case.added_damping:
             system.beam.set_damping(RayleighDamping(alpha_per_s=p.rayleigh_alpha_per_s * p.d1_damping_factor,
                                                     beta_s=p.rayleigh_beta_s))
-        t_start = self.t
         dt = p.release_time_s * p.release_max_step_fraction
-        rec = StageRecord(name="release", t_start=t_start)
-        self._run_stage("release", self.t + p.release_time_s, dt, dt_initial=p.release_time_s / 200, record=rec)
-        def settling() -> bool:
-            return (system.kinetic_energy() > p.kinetic_energy_tol_mJ
-                    or system.equilibrium_residual() > p.equilibrium_residual_tol_N)
+        self._run_stage("release", t_start + p.release_time_s, dt, dt_initial=p.release_time_s / 200, record=rec)
+
+        def settling() -> bool:  # (not evaluated while segments a resumed run skips are passed over)
+            return self._resuming("release") or (system.kinetic_energy() > p.kinetic_energy_tol_mJ
+                                                 or system.equilibrium_residual() > p.equilibrium_residual_tol_N)
 
         while self.t < t_start + p.max_release_time_s - 1e-12 and settling():
             extra = min(p.release_time_s, t_start + p.max_release_time_s - self.t)
@@ -596,8 +719,11 @@ class Deployment:
                 raise InputError("Deployment.run needs a checkpoint folder or a crimped-state file")
             if not ("crimp" in done and crimp_file.is_file()):
                 done = set()  # nothing after a missing crimp can be trusted
+                self._drop_partials(STAGES)
                 self.crimp(crimp_file)
                 self._write_stage_meta("crimp")
+                if self._due(partial=False)[1]:
+                    self._stop("after the crimp", self.t)
         imported = False
         if self.crimped_state is not None and ck is not None and "crimp" not in done:
             # the imported state becomes this run's stage 0 (a later --resume needs no --crimped-state)
@@ -613,24 +739,16 @@ class Deployment:
             self._write_stage_meta("crimp")
         last = max((STAGES.index(s) for s in done if s != "crimp"), default=0)
         if last > 0:
-            name = STAGES[last]
-            meta = read_stage_meta(ck, name)
-            self.schedule.t = {k: tuple(v) for k, v in meta["schedule"]["t"].items()}
-            if name == "release":
-                self._release_hub(t=float(meta["schedule"]["t"].get("release", [meta["t"]])[0]))
-                self._release_laws()
-            load_stage_checkpoint(ck, name, self.system, comm=self.comm)
-            self.t = float(meta["t"])
-            self.records = [StageRecord(**r) for r in meta["records"]]
-            self.history = list(meta.get("history", []))
-            beam = self.system.beam
-            beam.t = self.t
-            self.wall.time = self.t
-            self.system.prepare(self.t, float(self.history[-1]["dt_s"]) if self.history else 1e-3)
-            self.system.catheter.commit()
+            self._load_checkpoint(STAGES[last], read_stage_meta(ck, STAGES[last]))
+        elif "crimp" in done:  # resumed after the crimp alone: its history rows
+            self.history = list(read_stage_meta(ck, "crimp").get("history", []))
             if self.sink is not None:
                 self.sink.resume(self.history)
-            self.log.info("deploy: resumed after stage %s at t=%.6g s", name, self.t)
+        if resume and last + 1 < len(STAGES):
+            pend = self._read_partial(STAGES[last + 1], after=STAGES[last])
+            if pend is not None:
+                self._load_checkpoint(f"{pend['stage']}.partial", pend)
+                self._pending = pend
         final = STAGES.index(stop_after) if stop_after is not None else len(STAGES) - 1
         for k, name in enumerate(STAGES[1:], start=1):
             if k <= last or k > final:
@@ -638,11 +756,54 @@ class Deployment:
             getattr(self, name)()
             if ck is not None:
                 self._write_stage_meta(name, system=True)
+                self._drop_partials(STAGES[k:])  # its own, and stale ones of later stages
         from contour_fenicsx.deploy.metrics import deployment_metrics
 
         m = deployment_metrics(self)
         m["stopped_after"] = STAGES[max(final, last)]
         return m
+
+    def _load_checkpoint(self, name: str, meta: dict) -> None:
+        """Restore the state, schedule, records and history of a stage or partial checkpoint (collective)."""
+        ck = self.checkpoint_dir
+        stage = name.split(".")[0]
+        self.schedule.t = {k: tuple(v) for k, v in meta["schedule"]["t"].items()}
+        if stage == "release":  # the freed hub's fading load is part of the state restored below
+            self._release_hub(t=float(meta["schedule"]["t"].get("release", [meta["t"]])[0]))
+            self._release_laws()
+        load_stage_checkpoint(ck, name, self.system, comm=self.comm)
+        self.t = float(meta["t"])
+        self.records = [StageRecord(**r) for r in meta["records"]]
+        self.history = list(meta.get("history", []))
+        beam = self.system.beam
+        beam.t = self.t
+        self.wall.time = self.t
+        self.system.prepare(self.t, float(self.history[-1]["dt_s"]) if self.history else 1e-3)
+        self.system.catheter.commit()
+        if self.sink is not None:
+            self.sink.resume(self.history)
+        if name == stage:
+            self.log.info("deploy: resumed after stage %s at t=%.6g s", name, self.t)
+        else:
+            self.log.info("deploy: resumed inside stage %s at t=%.6g s (partial checkpoint, %d steps of it done)",
+                          stage, self.t, meta["record"]["steps"])
+
+    def _read_partial(self, stage: str, *, after: str) -> dict | None:
+        """The partial checkpoint of ``stage`` if it continues the finished stage ``after`` (collective)."""
+        meta = read_stage_meta(self.checkpoint_dir, f"{stage}.partial") if self.comm.rank == 0 else None
+        meta = self.comm.bcast(meta, root=0)
+        if meta is None:
+            return None
+        prev = read_stage_meta(self.checkpoint_dir, after) if after != "crimp" else None
+        after_t = None if prev is None else prev["t"]
+        if after == "crimp":  # its record came with the crimped-state file
+            after_t = next((r.t_end for r in self.records if r.name == "crimp"), None)
+        if meta.get("after") != after or (after_t is not None and meta.get("after_t") is not None
+                                         and abs(float(meta["after_t"]) - float(after_t)) > 1e-9):
+            self.log.warning("deploy: ignoring the partial checkpoint of stage %s (it does not continue the "
+                             "checkpoint of stage %s)", stage, after)
+            return None
+        return dict(meta, stage=stage)
 
     def _write_stage_meta(self, name: str, *, system: bool = False) -> None:
         """The checkpoint of a finished stage (collective); the metadata file goes last."""

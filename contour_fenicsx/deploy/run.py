@@ -5,15 +5,21 @@ The result folder (``--out``) receives, when the run succeeds, ``metrics.json``,
 ``device.bp`` and ``wall.bp`` (stages 1-4, anatomy frame) and
 ``parameters.json``. While the run goes on, ``deploy.log`` and the stage
 checkpoints (``checkpoints/``) are written straight into the folder, so a
-run that stops (diverged, killed) keeps its log and its last finished stage
-for ``--resume``.
+run that stops (diverged, killed) keeps its log, its last finished stage and
+the last partial checkpoint inside the stage under way (every
+``--checkpoint-every`` seconds) for ``--resume``. ``--max-wall-time`` and
+SIGTERM stop a run after its current step with a partial checkpoint (exit
+status 75).
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import math
 import shutil
+import signal
+import threading
 import time
 from pathlib import Path
 
@@ -85,13 +91,13 @@ def _prepare_checkpoints(folder: Path, params, *, resume: bool, comm) -> None:
                 old = json.loads(saved.read_text())
                 new = params.as_dict()
                 diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
-                release_done = (folder / "release.json").is_file()
+                release_done = (folder / "release.json").is_file() or (folder / "release.partial.json").is_file()
                 if diff and (release_done or not set(diff) <= RELEASE_ONLY):
                     error = (f"--resume: the checkpoints in {folder} were written with other parameters ("
                              + ", ".join(f"{k}: {old.get(k)!r} there, {new.get(k)!r} now" for k in diff)
                              + "); use the same options or start again without --resume"
                              + (" (parameters of the pole release alone may change while the release has "
-                                "no checkpoint: delete checkpoints/release.* to rerun it)"
+                                "no checkpoint, partial ones included: delete checkpoints/release.* to rerun it)"
                                 if set(diff) <= RELEASE_ONLY else ""))
                 elif diff:
                     atomic_write_json(saved, new)
@@ -105,6 +111,21 @@ def _prepare_checkpoints(folder: Path, params, *, resume: bool, comm) -> None:
         raise InputError(error)
 
 
+def _stop_on_sigterm(dep):
+    """Let SIGTERM stop ``dep`` after its current step, with a partial checkpoint; return the old handler.
+
+    ``None`` (nothing installed) outside the main thread, where Python cannot set signal handlers.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum, frame):
+        dep.stop_requested = True
+        get_logger("deploy").warning("deploy: SIGTERM: stopping after the current step (partial checkpoint)")
+
+    return signal.signal(signal.SIGTERM, handler)
+
+
 def run_from_cli(args, *, out, comm) -> dict:
     """Run the staged deployment of ``args`` into ``out`` (a :class:`~contour_fenicsx.io.ResultDir`)."""
     from contour_fenicsx.anatomy import get_anatomy
@@ -113,6 +134,11 @@ def run_from_cli(args, *, out, comm) -> dict:
 
     if out is None:
         raise InputError("deploy needs --out DIR")
+    every = getattr(args, "checkpoint_every", 600.0)
+    limit = getattr(args, "max_wall_time", None)
+    for opt, v in (("--checkpoint-every", every), ("--max-wall-time", limit)):
+        if v is not None and not (math.isfinite(v) and v >= 0):
+            raise InputError(f"{opt} must be a number of seconds >= 0, got {v!r}")
     params = parameters_from_args(args)
     log = get_logger("deploy")
     handler = None
@@ -138,10 +164,14 @@ def run_from_cli(args, *, out, comm) -> dict:
         crimped = getattr(args, "crimped_state", None)
         if crimped is not None and not Path(crimped).is_file():
             raise InputError(f"--crimped-state {crimped}: no such file (an earlier run's checkpoints/crimped_state.npz)")
-        dep = Deployment(params, anatomy, comm=comm, checkpoint_dir=ck, sink=sink, crimped_state=crimped)
+        dep = Deployment(params, anatomy, comm=comm, checkpoint_dir=ck, sink=sink, crimped_state=crimped,
+                         checkpoint_every_s=every, max_wall_time_s=limit)
+        previous = _stop_on_sigterm(dep)
         try:
             metrics = dep.run(resume=args.resume, stop_after=getattr(args, "stop_after", None))
         finally:
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
             sink.close()
             dep.close()
         sink.write_history()

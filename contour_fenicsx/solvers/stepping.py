@@ -105,7 +105,9 @@ class AdaptiveStepper:
         model: The model.
         options: Step size control.
         label: Name used in progress lines and error messages.
-        on_step: Called after every accepted step with the record.
+        on_step: Called after every accepted step with the record, once
+            :attr:`dt` holds the size of the next step (a checkpoint written
+            there resumes with the same steps).
     """
 
     def __init__(
@@ -193,12 +195,12 @@ class AdaptiveStepper:
             )
             self.records.append(rec)
             out.append(rec)
-            if self.on_step is not None:
-                self.on_step(rec)
             if cuts == 0 and report.iterations <= o.easy_iterations:
                 self.dt = min(o.dt_max, dt * o.grow)
             elif cuts == 0:
                 self.dt = min(o.dt_max, max(dt, self.dt if math.isfinite(self.dt) else dt))
             else:
                 self.dt = dt
+            if self.on_step is not None:  # after the step size update: the callback may save self.dt
+                self.on_step(rec)
         return out
