@@ -338,6 +338,39 @@ def test_resume_from_the_blooming_checkpoint_reproduces_the_final_state(deployed
     assert m2["stages"]["blooming"] == m["stages"]["blooming"]
 
 
+#: A pole release in several settling periods (segments of the stage): 0.05 s each, until the static residual
+#: is below 5e-4 N or 0.2 s have passed (measured on the fixture's blooming: four periods, 18 steps).
+SHORT_RELEASE = [a for s in ("release_time_s=0.05", "hub_release_time_s=0.05", "equilibrium_residual_tol_N=5e-4",
+                             "max_release_time_s=0.2") for a in ("--set", s)]
+
+
+@FULL[0]
+@FULL[1]
+def test_a_release_stopped_after_every_step_resumes_to_the_same_state(deployed):
+    """The pole release run one step per invocation (--max-wall-time 0, then --resume), through the partial
+    checkpoints of each of its settling periods, ends exactly where the uninterrupted one did (one rank)."""
+    comm, root, anatomy, out, m = deployed
+    ref = _deploy(_copy_before(out, root / "release-short", "release"), anatomy, "--resume", *SHORT_RELEASE)
+    again = _copy_before(out, root / "release-in-steps", "release")
+    segments = set()
+    for _ in range(4 * ref["stages"]["release"]["steps"] + 4):
+        code = _deploy_code(again, anatomy, "--resume", "--max-wall-time", "0", *SHORT_RELEASE)
+        if code == 0:
+            break
+        assert code == 75
+        segments.add(json.loads((again / "checkpoints" / "release.partial.json").read_text())["segment"])
+    else:
+        pytest.fail("the release did not finish one step per invocation")
+    m2 = json.loads((again / "metrics.json").read_text())
+    assert len(segments) > 2  # stopped in several settling periods, not only the first
+    for key in ("steps", "cuts", "newton_iterations", "t_end"):
+        assert m2["stages"]["release"][key] == ref["stages"]["release"][key], key
+    for key in ("A_contact_final_mm2", "u_tip_final_mm", "max_penetration_mm", "hub_height_above_neck_mm",
+                "residual_norm_final", "kinetic_energy_final", "eta_cov"):
+        assert m2[key] == pytest.approx(ref[key], rel=1e-12, abs=1e-15), key
+    assert not list((again / "checkpoints").glob("*.partial.*"))
+
+
 #: Two ranks against one: the same deployment takes another path through its forced steps and step cuts
 #: (sums in another order, which under MPI also varies from run to run), so its final state agrees within
 #: these tolerances, not to the digit. Measured in two two-rank runs against one rank (code of ea0f0b5):

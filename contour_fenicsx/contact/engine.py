@@ -641,6 +641,33 @@ class ContactContribution:
             self.pattern_version += 1
         return committed
 
+    def search_state(self) -> dict:
+        """The contact search's own state: candidate lists, the positions they were built at, the pattern.
+
+        Not part of :meth:`snapshot`: a cut step keeps its candidates, valid for any state within half the
+        skin. A checkpoint stores it (:meth:`set_search_state`), so that a resumed run rebuilds its
+        candidates at the same steps and assembles into a matrix of the same pattern as the run that wrote
+        it, instead of rebuilding at once and starting the pattern afresh.
+        """
+        return {"x_build": None if self._x_build is None else self._x_build.copy(), "cand_ww": self.cand_ww.copy(),
+                "cand_wall": [c.copy() for c in self.cand_wall], "candidate_keys": self._candidate_keys.copy(),
+                "pattern_keys": self._pattern_keys.copy()}
+
+    def set_search_state(self, state: dict) -> None:
+        """Take over a :meth:`search_state` of this engine (the same bodies on the same ranks)."""
+        if len(state["cand_wall"]) != len(self.cand_wall):
+            raise InputError("the contact search state belongs to an engine with other wall bodies")
+        self._x_build = None if state["x_build"] is None else np.array(state["x_build"], dtype=float)
+        self.cand_ww = np.array(state["cand_ww"], dtype=np.int64)
+        self.cand_wall = [np.array(c, dtype=np.int64) for c in state["cand_wall"]]
+        self._candidate_keys = np.array(state["candidate_keys"], dtype=np.int64)
+        keys = np.array(state["pattern_keys"], dtype=np.int64)
+        if not np.array_equal(keys, self._pattern_keys):
+            self._pattern_keys = keys
+            self.pattern_version += 1
+        self._cache = {}
+        self._cache_key = None
+
     def snapshot(self) -> dict:
         """The committed state (for a stepper that may cut the step)."""
         return {"h_keys": self.h_keys.copy(), "h_tau": self.h_tau.copy(), "xn": self.xn.copy(),

@@ -272,6 +272,18 @@ class DeviceSystem:
                 "grip": None if self.grip is None else self.grip.snapshot(),
                 "releases": [r.snapshot() for r in self.releases]}
 
+    def checkpoint_state(self) -> dict:
+        """What a checkpoint file keeps: the :meth:`snapshot` and the contact search's own state
+        (:meth:`~contour_fenicsx.contact.engine.ContactContribution.search_state`), so that a run resumed inside
+        a stage takes the steps of the run that wrote it."""
+        return dict(self.snapshot(), search=self.contact.search_state())
+
+    def restore_checkpoint(self, state: dict) -> None:
+        """Return to a :meth:`checkpoint_state` (or a plain :meth:`snapshot`)."""
+        self.restore(state)
+        if state.get("search") is not None:
+            self.contact.set_search_state(state["search"])
+
     def restore(self, snap: dict) -> None:
         """Return to a :meth:`snapshot`."""
         self.beam.restore(snap["beam"])
