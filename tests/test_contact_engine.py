@@ -52,7 +52,7 @@ def _groove(comm, nx=14, ny=6):
     return triangle_mesh(comm, pts, np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])]))
 
 
-def scene(comm, *, mu=0.3):
+def scene(comm, *, mu=0.3, options=None):
     """Wires, a V-groove wall, a plane and a catheter, all in contact."""
     r, d = R_WIRE, 2e-3
     z0 = r + 0.5 * T_WALL - d
@@ -83,7 +83,7 @@ def scene(comm, *, mu=0.3):
     cath = CatheterLumen([0.0, 2.0, 0.0], [1, 0, 0], 0.2, tip_mm=0.45, wall_thickness_mm=0.1)
     contact = ContactContribution(
         wires=[WireBody(u, radius_mm=r, wire_ids=tags)], walls=[SurfaceBody(w, thickness_mm=T_WALL)],
-        obstacles=[Plane([0, 0, -1.0], [0, 0, 1]), cath], laws=laws)
+        obstacles=[Plane([0, 0, -1.0], [0, 0, 1]), cath], laws=laws, options=options)
     solver = NonlinearSolver(F, [u, w], J=J, bcs=bcs, contributions=[contact], options=SolverOptions(),
                              prefix=f"t_scene_{id(contact)}_")
     return solver, contact, (u, w)
@@ -156,6 +156,49 @@ def test_assembled_tangent_matches_finite_differences(scene_state):
     assert blended > 0  # Gauss points in the groove
     for seed in (0, 1):
         assert _fd_check(solver, seed=seed) < 1e-6
+
+
+def _dense(A) -> np.ndarray:
+    ai, aj, av = A.getValuesCSR()
+    n = A.getSize()[0]
+    D = np.zeros((n, n))
+    for r in range(n):
+        D[r, aj[ai[r]:ai[r + 1]]] = av[ai[r]:ai[r + 1]]
+    return D
+
+
+def test_the_gauss_newton_tangent_keeps_the_residual_and_drops_the_curvature_term():
+    """geometric_tangent=False: the residual is the same, the tangent loses the t_n d2g term only: it no
+    longer matches finite differences, and without friction its symmetric part is far less indefinite than
+    the full tangent's (the normal turning with the sliding bodies)."""
+    from contour_fenicsx.contact import ContactOptions
+
+    comm = MPI.COMM_SELF
+    out = []
+    for geo in (True, False):
+        solver, contact, (u, w) = scene(comm, mu=0.0, options=ContactOptions(geometric_tangent=geo))
+        _smooth_field(u, 2e-4, 0.0)
+        _smooth_field(w, 1e-4, 1.0)
+        contact.commit()
+        _smooth_field(u, 1e-3, 0.7, lift=1.5e-3)
+        _smooth_field(w, 1e-4, 1.9)
+        b = solver.b.duplicate()
+        dolfinx.fem.petsc.assign(solver.u, solver.x)
+        solver._residual(solver.x, b)
+        out.append((b.array.copy(), _dense(solver.assemble_jacobian()), _fd_check(solver)))
+    (b_full, A_full, fd_full), (b_gn, A_gn, fd_gn) = out
+    assert np.array_equal(b_full, b_gn)
+    assert fd_full < 1e-6 and fd_gn > 1e-4
+    dropped = A_full - A_gn
+    assert np.abs(dropped).max() > 1e-3 * np.abs(A_gn).max()
+    sym = lambda A: 0.5 * (A + A.T)  # noqa: E731
+    lam_gn = np.linalg.eigvalsh(sym(A_gn))
+    lam_full = np.linalg.eigvalsh(sym(A_full))
+    # measured on this scene: 72 negative eigenvalues down to -52 (of 1082 at the top) with the full tangent,
+    # 29 down to -7.5 without the curvature term (what stays comes from the point/line blending weights and
+    # the line contact's projection, which keep their derivatives)
+    assert lam_full.min() < -0.02 * lam_full.max()
+    assert lam_gn.min() > 0.25 * lam_full.min() and np.sum(lam_gn < 0) < 0.5 * np.sum(lam_full < 0)
 
 
 @pytest.mark.mpi

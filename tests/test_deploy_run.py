@@ -135,7 +135,7 @@ def test_an_imported_crimped_state_replaces_stage_0(staged, tmp_path):
     with open(out / "history.csv") as f:
         settle = [r for r in csv.DictReader(f) if r["stage"] == "settle"]
     assert m2["stages"]["settle"]["steps"] == len(settle)
-    assert m2["u_tip_final_mm"] == pytest.approx(float(settle[-1]["u_tip_mm"]), rel=1e-9)
+    assert m2["u_tip_final_mm"] == pytest.approx(float(settle[-1]["u_tip_mm"]), rel=1e-8)  # (9 digits in the csv)
     assert (new / "checkpoints" / "crimped_state.npz").read_bytes() == src.read_bytes()
     m3 = _deploy(new, anatomy, "--resume", "--stop-after", "approach")
     assert m3["stages"]["approach"]["steps"] == m["stages"]["approach"]["steps"]

@@ -613,9 +613,10 @@ def _penalty_friction(g, dg, Hg, n, dn, c, dc, du, ddu, eps_n, eps_t, mu, stick_
     R = -omega * tn * dg
     J = np.zeros((nd, nd)) if want_jac else np.zeros((0, 0))
     if want_jac:
+        geo = 0.0 if want_jac == 2 else 1.0  # 2: Gauss-Newton normal tangent (no gap curvature term)
         for a in range(nd):
             for b in range(nd):
-                J[a, b] = omega * (-dtn * dg[a] * dg[b] - tn * Hg[a, b])
+                J[a, b] = omega * (-dtn * dg[a] * dg[b] - geo * tn * Hg[a, b])
     tt = np.zeros(3)
     stick = 0  # frictionless points slide freely
     if not (mu > 0.0 or stick_only):

@@ -75,6 +75,12 @@ class ContactOptions:
             reported for such points is scaled alike.
         tangent_chunk: Slaves per chunk when tangent blocks are evaluated and
             inserted (bounds the memory of the dense blocks).
+        geometric_tangent: Keep the normal force's geometric term
+            ``t_n d^2 g`` (the gap's curvature: the normal turning as the
+            bodies slide) in the contact tangent. False: the Gauss-Newton
+            tangent ``eps_n dg dg`` (positive semi-definite; the residual
+            is unchanged, Newton converges linearly where the dropped term
+            matters).
     """
 
     skin_mm: float | None = None
@@ -87,6 +93,7 @@ class ContactOptions:
     grid_cell_factor: float = 1.0
     tangent_chunk: int = 4096
     exclusion_ramp_mm: float = 0.0
+    geometric_tangent: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.exclusion_ramp_mm) and self.exclusion_ramp_mm >= 0):
@@ -455,6 +462,7 @@ class ContactContribution:
 
     def _evaluate(self, want_jac: bool, chunk: int | None = None):
         """Record sets of every pair type, optionally in chunks of ``chunk`` slaves (bounded memory)."""
+        want_jac = (1 if self.options.geometric_tangent else 2) if want_jac else 0  # the kernels' flag
         x, xn = self.x, self.xn
         NP, NS = self.n_partner, self.n_slot
         big = 1 << 62

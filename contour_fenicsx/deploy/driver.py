@@ -245,7 +245,8 @@ class Deployment:
         return laws
 
     def _contact_options(self) -> ContactOptions:
-        return ContactOptions(exclusion_ramp_mm=self.p.pole_contact_ramp_mm)
+        return ContactOptions(exclusion_ramp_mm=self.p.pole_contact_ramp_mm,
+                              geometric_tangent=self.p.contact_geometric_tangent)
 
     def _solver_options(self, beam):
         o = DeviceSystem.options_for(beam)

@@ -137,6 +137,18 @@ class DeploymentParameters:
             (``DeviceSystem(free_translation_update_mm=...)``): one skin
             half, 1 wire radius, by default; below
             ``max_translation_update_wire_radii``: the same cap for all.
+        contact_geometric_tangent: Keep the normal force's geometric term
+            (the gap's curvature) in the contact tangent
+            (``ContactOptions.geometric_tangent``). False (default): the
+            Gauss-Newton contact tangent. In the blooming the wires leaving
+            the catheter tip lie side by side in contact, where that term
+            makes the tangent indefinite: Newton proposed updates of 0.1 to
+            1.5 mm for them, the cap on vertex translations cut nearly every
+            update down to 3.75 um, and Newton crawled. Measured on Case I
+            (2 x 12 wires), the 0.05 s of blooming after t = 1.4015 s: 14
+            steps and 93 Newton iterations, 37 of them capped, against 27
+            steps and 281 iterations, 185 capped, with the full tangent. The
+            residual, and so every converged state, is the same.
         pole_contact_ramp_mm: Length along the wires over which wire-wire
             contact fades in next to the pole zones
             (``ContactOptions.exclusion_ramp_mm``): with on/off contact a
@@ -220,6 +232,7 @@ class DeploymentParameters:
     blooming_predictor: bool = True
     approach_predictor: bool = True
     pole_contact_ramp_mm: float = 1.0
+    contact_geometric_tangent: bool = False
     max_translation_update_wire_radii: float = 0.25
     free_translation_update_wire_radii: float = 1.0
     newton_stagnation_atol_N: float = 1e-2
@@ -278,6 +291,9 @@ class DeploymentParameters:
             raise InputError(f"newton_line_search must be basic, bt, l2 or cp, got {self.newton_line_search!r}")
         if not (isinstance(self.newton_extra_iterations, int) and self.newton_extra_iterations >= 0):
             raise InputError(f"newton_extra_iterations must be an integer >= 0, got {self.newton_extra_iterations!r}")
+        for n in ("blooming_predictor", "approach_predictor", "contact_geometric_tangent"):
+            if not isinstance(getattr(self, n), bool):
+                raise InputError(f"DeploymentParameters.{n} must be True or False, got {getattr(self, n)!r}")
         if not (isinstance(self.output_every, int) and self.output_every >= 1):
             raise InputError("output_every must be an integer >= 1")
 
