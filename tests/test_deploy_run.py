@@ -199,6 +199,9 @@ def test_a_run_stopped_inside_a_stage_resumes_from_its_partial_checkpoint(staged
         part = json.loads((ck / "settle.partial.json").read_text())
         assert part["record"]["steps"] == k and not (ck / "settle.json").exists()
         assert len(list(ck.glob(f"settle.partial.rank*of{comm.size}.pkl"))) == comm.size
+    # a resumed run told to stop before the stage of the partial checkpoint leaves it alone
+    assert _deploy(run, anatomy, "--stop-after", "crimp", "--resume")["stopped_after"] == "crimp"
+    assert json.loads((ck / "settle.partial.json").read_text())["record"]["steps"] == 2
     m2 = _deploy(run, anatomy, "--stop-after", "approach", "--resume")
     assert not list(ck.glob("*.partial.*"))
     with open(out / "history.csv") as f, open(run / "history.csv") as g:

@@ -745,12 +745,12 @@ class Deployment:
             self.history = list(read_stage_meta(ck, "crimp").get("history", []))
             if self.sink is not None:
                 self.sink.resume(self.history)
-        if resume and last + 1 < len(STAGES):
+        final = STAGES.index(stop_after) if stop_after is not None else len(STAGES) - 1
+        if resume and last + 1 <= final:  # (a run told to stop before that stage leaves its partial alone)
             pend = self._read_partial(STAGES[last + 1], after=STAGES[last])
             if pend is not None:
                 self._load_checkpoint(f"{pend['stage']}.partial", pend)
                 self._pending = pend
-        final = STAGES.index(stop_after) if stop_after is not None else len(STAGES) - 1
         for k, name in enumerate(STAGES[1:], start=1):
             if k <= last or k > final:
                 continue
