@@ -99,6 +99,23 @@ def _crimped_a_little(comm):
 
 
 @pytest.mark.mpi
+def test_a_penetration_stuck_at_its_bound_is_rejected_with_what_to_change(comm):
+    """A step deeper than the bound from a committed state already at it: no smaller step can help, so the
+    reason names the penalty to raise (a 2 x 8 Case I blooming failed down to dt_min with only the depth)."""
+    system = _crimped_a_little(comm)
+    pen = system.last_state.summary["pairs"][WIRE_CATHETER]["max_penetration_mm"]
+    assert pen > 0
+    system.max_penetration_mm = 0.99 * pen
+    report = system.step(1.05, 0.05)  # the lumen goes on shrinking
+    reason = system.check(report)
+    assert reason is not None and "wire-catheter" in reason and "already" in reason and "penalty" in reason
+    system.last_state = None  # nothing committed to compare with: the depth alone
+    reason = system.check(report)
+    assert reason.startswith("penetration") and "already" not in reason
+    system.destroy()
+
+
+@pytest.mark.mpi
 def test_a_gradual_pole_release_applies_the_hub_reaction_and_fades_it_out(comm):
     """The freed hub starts in the balance the condition held and moves less in the first step than a hub
     released at once; after the fade the load is gone."""

@@ -384,7 +384,16 @@ class DeviceSystem:
         pen = float(state.summary["max_penetration_mm"])
         if pen > self.max_penetration_mm:
             worst = max(state.summary["pairs"].items(), key=lambda kv: kv[1]["max_penetration_mm"])[0]
-            return f"penetration {pen:.3g} mm ({worst}) > {self.max_penetration_mm:.3g} mm"
+            reason = f"penetration {pen:.3g} mm ({worst}) > {self.max_penetration_mm:.3g} mm"
+            before = None
+            if self.last_state is not None:
+                before = self.last_state.summary["pairs"].get(worst, {}).get("max_penetration_mm")
+            if before is not None and before > 0.95 * self.max_penetration_mm:
+                # no smaller step helps: the committed state is already there and the load keeps pressing
+                reason += (f"; the committed state was already {before:.3g} mm deep: the contact load exceeds what "
+                           f"the {worst} penalty holds within the bound (raise its penalty scale, e.g. "
+                           f"wire_wire_penalty_scale, or max_penetration_wire_radii)")
+            return reason
         return None
 
     def commit(self, t: float, dt: float) -> None:
