@@ -224,6 +224,31 @@ def test_a_run_stopped_inside_a_stage_resumes_from_its_partial_checkpoint(staged
     assert [r["newton_iterations"] for r in a] == [r["newton_iterations"] for r in b]
 
 
+def test_sigterm_stops_the_run_after_its_step_with_a_checkpoint(staged, tmp_path):
+    """What a batch scheduler sends before the time is up: the run stops after the step under way, keeps a
+    partial checkpoint and exits with 75; --resume finishes it."""
+    import signal
+    import time
+
+    comm, root, anatomy, out, m = staged
+    run = tmp_path / "sigterm"
+    cmd = [sys.executable, "-c", "import sys; from contour_fenicsx.cli import main; sys.exit(main(sys.argv[1:]))",
+           "deploy", "--anatomy", str(anatomy), *ARGS, "--out", str(run), "--stop-after", "approach"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=_serial_environment())
+    log = run / "deploy.log"
+    t0 = time.monotonic()
+    while not (run / "checkpoints" / "crimp.json").is_file():
+        assert proc.poll() is None and time.monotonic() - t0 < 600, "the crimp did not finish"
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGTERM)  # placing the device and the settling take seconds: it lands there
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 75, err
+    assert "stopped on request" in err and "--resume" in err
+    assert (run / "checkpoints" / "settle.partial.json").is_file() and "SIGTERM" in log.read_text()
+    m2 = _deploy(run, anatomy, "--stop-after", "approach", "--resume")
+    assert m2["u_tip_final_mm"] == pytest.approx(m["u_tip_final_mm"], rel=1e-9)
+
+
 def test_a_partial_checkpoint_of_the_release_fixes_its_parameters(staged, tmp_path):
     """Like a finished release, a partial one refuses a resume with other friction (delete release.*)."""
     from contour_fenicsx.deploy.protocol import preset
