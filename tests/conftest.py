@@ -38,3 +38,14 @@ def _collect_garbage_after_module():
 
     gc.collect()
     MPI.COMM_WORLD.barrier()
+
+
+@pytest.fixture(autouse=True)
+def _collect_garbage_after_test():
+    """The same after every test: dolfinx meshes and PETSc solvers left in cycles hold MPI communicators, and
+    under ``mpiexec -n 2`` the suite ran out of them (MPICH: "Too many communicators", 2048 per process) in
+    the deployment tests before these were collected per test."""
+    yield
+    import gc
+
+    gc.collect()

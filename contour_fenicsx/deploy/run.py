@@ -14,6 +14,7 @@ status 75).
 
 from __future__ import annotations
 
+import gc
 import json
 import logging
 import math
@@ -174,6 +175,11 @@ def run_from_cli(args, *, out, comm) -> dict:
                 signal.signal(signal.SIGTERM, previous)
             sink.close()
             dep.close()
+            # the deployment's meshes, spaces and solvers sit in reference cycles: collect them now, at the
+            # same point on every rank, so that their MPI communicators are freed (several deployments in one
+            # process, as in a friction study or the test suite, ran out of them: "Too many communicators")
+            del dep
+            gc.collect()
         sink.write_history()
         metrics["anatomy"] = anatomy.name
         metrics["resumed"] = bool(args.resume)
