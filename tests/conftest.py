@@ -42,10 +42,12 @@ def _collect_garbage_after_module():
 
 @pytest.fixture(autouse=True)
 def _collect_garbage_after_test():
-    """The same after every test: dolfinx meshes and PETSc solvers left in cycles hold MPI communicators, and
-    under ``mpiexec -n 2`` the suite ran out of them (MPICH: "Too many communicators", 2048 per process) in
-    the deployment tests before these were collected per test."""
+    """The same after every test under MPI: dolfinx meshes and PETSc solvers left in cycles hold MPI
+    communicators, and under ``mpiexec -n 2`` the suite ran out of them (MPICH: "Too many communicators",
+    2048 per process) in the deployment tests before these were collected per test. Not serially, where it
+    cost about 110 s of the suite's 8 minutes and no test ran short of communicators."""
     yield
-    import gc
+    if MPI.COMM_WORLD.size > 1:
+        import gc
 
-    gc.collect()
+        gc.collect()
