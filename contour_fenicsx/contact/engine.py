@@ -78,9 +78,10 @@ class ContactOptions:
         geometric_tangent: Keep the normal force's geometric term
             ``t_n d^2 g`` (the gap's curvature: the normal turning as the
             bodies slide) in the contact tangent. False: the Gauss-Newton
-            tangent ``eps_n dg dg`` (positive semi-definite; the residual
-            is unchanged, Newton converges linearly where the dropped term
-            matters).
+            normal tangent ``eps_n dg dg`` (positive semi-definite; the
+            friction and blending-weight terms stay). The residual is
+            unchanged; Newton converges linearly where the dropped term
+            matters.
     """
 
     skin_mm: float | None = None
