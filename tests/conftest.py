@@ -45,7 +45,8 @@ def _collect_garbage_after_test():
     """The same after every test under MPI: dolfinx meshes and PETSc solvers left in cycles hold MPI
     communicators, and under ``mpiexec -n 2`` the suite ran out of them (MPICH: "Too many communicators",
     2048 per process) in the deployment tests before these were collected per test. Not serially, where it
-    cost about 110 s of the suite's 8 minutes and no test ran short of communicators."""
+    cost about 2 minutes (the serial suite in 506 s with it, 383 s without) and no test ran short of
+    communicators."""
     yield
     if MPI.COMM_WORLD.size > 1:
         import gc
