@@ -161,10 +161,7 @@ class Deployment:
     def __init__(self, params: DeploymentParameters, anatomy=None, *, comm, checkpoint_dir: Path | None = None,
                  crimped_state: Path | None = None, sink=None, checkpoint_every_s: float = 600.0,
                  max_wall_time_s: float | None = None) -> None:
-        if not (math.isfinite(checkpoint_every_s) and checkpoint_every_s >= 0):
-            raise InputError(f"checkpoint_every_s must be a number of seconds >= 0, got {checkpoint_every_s!r}")
-        if max_wall_time_s is not None and not (math.isfinite(max_wall_time_s) and max_wall_time_s >= 0):
-            raise InputError(f"max_wall_time_s must be a number of seconds >= 0 (or None), got {max_wall_time_s!r}")
+        self.check_timing(checkpoint_every_s=checkpoint_every_s, max_wall_time_s=max_wall_time_s)
         if anatomy is not None and anatomy.neck is None:
             raise InputError("the deployment needs an anatomy with a neck (neck plane and rim); import the surface "
                              "with `contour-fenicsx anatomy --neck-point ... --neck-normal ...`")
@@ -201,6 +198,13 @@ class Deployment:
             self.check_sizes()
 
     # ------------------------------------------------------------------ checks
+    @staticmethod
+    def check_timing(*, checkpoint_every_s: float, max_wall_time_s: float | None) -> None:
+        """Refuse a checkpoint interval or wall-time limit that is not a number of seconds >= 0."""
+        for name, v in (("checkpoint_every_s", checkpoint_every_s), ("max_wall_time_s", max_wall_time_s)):
+            if v is not None and not (math.isfinite(v) and v >= 0):
+                raise InputError(f"{name} (--{name[:-2].replace('_', '-')}) must be a number of seconds >= 0, "
+                                 f"got {v!r}")
     def check_sizes(self) -> None:
         """Refuse a release height outside the sac; warn when the device is far too large or small for it."""
         neck = self.anatomy.neck
@@ -277,17 +281,17 @@ class Deployment:
             self.system = None
 
     # ------------------------------------------------------------------ stepping
-    def _run_stage(self, name: str, t1: float, dt_max: float, *, dt_initial: float | None = None,
-                   record: StageRecord | None = None) -> StageRecord:
-        """Step the system from ``self.t`` to ``t1``; the figures go into ``record`` (appended to
-        :attr:`records` and reported to the sink) or, if given, are added to it (the caller finishes it).
+    def _run_stage(self, name: str, t1: float, dt_max: float, *, record: StageRecord,
+                   dt_initial: float | None = None) -> StageRecord:
+        """Step the system from ``self.t`` to ``t1``; the figures are added to the stage's ``record`` (the
+        caller finishes it).
 
         The calls of one stage are its *segments* (the blooming: the pusher's path, then the hold). A run
         resumed from a partial checkpoint skips the segments that had ended before it was written (``self.t``
         jumps to their end) and continues the one it was written in with the step size it had then.
         """
         system = self.system
-        rec = record if record is not None else StageRecord(name=name, t_start=self.t)
+        rec = record
         seg = self._segments[name] = self._segments.get(name, -1) + 1
         t_seg = self.t
         pend = self._pending
@@ -347,8 +351,6 @@ class Deployment:
         rec.t_end = t1
         rec.newton_iterations += system.newton_iterations - n0
         rec.wall_time_s += time.perf_counter() - tic
-        if record is None:
-            self._finish(rec)
         return rec
 
     # ------------------------------------------------------------ partial checkpoints

@@ -17,7 +17,6 @@ from __future__ import annotations
 import gc
 import json
 import logging
-import math
 import shutil
 import signal
 import threading
@@ -137,9 +136,7 @@ def run_from_cli(args, *, out, comm) -> dict:
         raise InputError("deploy needs --out DIR")
     every = getattr(args, "checkpoint_every", 600.0)
     limit = getattr(args, "max_wall_time", None)
-    for opt, v in (("--checkpoint-every", every), ("--max-wall-time", limit)):
-        if v is not None and not (math.isfinite(v) and v >= 0):
-            raise InputError(f"{opt} must be a number of seconds >= 0, got {v!r}")
+    Deployment.check_timing(checkpoint_every_s=every, max_wall_time_s=limit)  # before the anatomy is loaded
     params = parameters_from_args(args)
     log = get_logger("deploy")
     handler = None

@@ -139,8 +139,7 @@ def save_stage_checkpoint(folder: Path, stage: str, system, *, comm, meta: dict)
     folder.mkdir(parents=True, exist_ok=True)
     state, meta_path = stage_checkpoint_paths(folder, stage, comm)
     buf = io.BytesIO()
-    pickle.dump(system.checkpoint_state() if hasattr(system, "checkpoint_state") else system.snapshot(), buf,
-                protocol=pickle.HIGHEST_PROTOCOL)
+    pickle.dump(system.checkpoint_state(), buf, protocol=pickle.HIGHEST_PROTOCOL)
     atomic_write_bytes(state, buf.getvalue())
     comm.barrier()
     if comm.rank == 0:
@@ -171,7 +170,7 @@ def load_stage_checkpoint(folder: Path, stage: str, system, *, comm) -> dict:
     state, _ = stage_checkpoint_paths(folder, stage, comm)
     try:
         snap = pickle.loads(state.read_bytes())
-        (system.restore_checkpoint if hasattr(system, "restore_checkpoint") else system.restore)(snap)
+        system.restore_checkpoint(snap)
     except (OSError, pickle.UnpicklingError, ValueError, KeyError, IndexError) as exc:
         raise InputError(f"checkpoint {state} cannot be used ({exc}); delete {folder} to start again") from exc
     return meta
