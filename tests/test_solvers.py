@@ -121,6 +121,19 @@ def _owned_dof_near(V, point):
     return i if best[1] == comm.rank else None
 
 
+def _bar_pair(comm, n0, n1):
+    """P1 spaces on two meshes, [0, 1] and [2, 3], clamped at x = 0 and x = 3."""
+    m0 = dolfinx.mesh.create_interval(comm, n0, [0.0, 1.0])
+    m1 = dolfinx.mesh.create_interval(comm, n1, [2.0, 3.0])
+    V = [dolfinx.fem.functionspace(m, ("Lagrange", 1)) for m in (m0, m1)]
+    u = [dolfinx.fem.Function(Vi) for Vi in V]
+    v = [ufl.TestFunction(Vi) for Vi in V]
+    d0 = dolfinx.fem.locate_dofs_geometrical(V[0], lambda x: np.isclose(x[0], 0.0))
+    d1 = dolfinx.fem.locate_dofs_geometrical(V[1], lambda x: np.isclose(x[0], 3.0))
+    bcs = [dolfinx.fem.dirichletbc(0.0, d0, V[0]), dolfinx.fem.dirichletbc(0.0, d1, V[1])]
+    return V, u, v, bcs
+
+
 @pytest.mark.mpi
 def test_two_meshes_coupled_by_a_hand_assembled_spring(comm):
     """Two 1D bars on two meshes, tied by a spring added outside UFL.
@@ -130,21 +143,12 @@ def test_two_meshes_coupled_by_a_hand_assembled_spring(comm):
     object through the residual). Exact: with bars of stiffness 1 in series
     with the spring, u0(1) = P (1 + 1/k... ) -- computed below by hand.
     """
-    m0 = dolfinx.mesh.create_interval(comm, 4, [0.0, 1.0])
-    m1 = dolfinx.mesh.create_interval(comm, 5, [2.0, 3.0])
-    V0 = dolfinx.fem.functionspace(m0, ("Lagrange", 1))
-    V1 = dolfinx.fem.functionspace(m1, ("Lagrange", 1))
-    u0, u1 = dolfinx.fem.Function(V0), dolfinx.fem.Function(V1)
-    v0, v1 = ufl.TestFunction(V0), ufl.TestFunction(V1)
-    P = 0.3
+    (V0, V1), (u0, u1), (v0, v1), bcs = _bar_pair(comm, 4, 5)
     # bar 0 also carries a uniform body force q so that the solution is not trivial
     q = 1.0
     F0 = ufl.inner(ufl.grad(u0), ufl.grad(v0)) * ufl.dx - q * v0 * ufl.dx
     F1 = ufl.inner(ufl.grad(u1), ufl.grad(v1)) * ufl.dx
     J = [[ufl.derivative(F0, u0), None], [None, ufl.derivative(F1, u1)]]
-    d0 = dolfinx.fem.locate_dofs_geometrical(V0, lambda x: np.isclose(x[0], 0.0))
-    d1 = dolfinx.fem.locate_dofs_geometrical(V1, lambda x: np.isclose(x[0], 3.0))
-    bcs = [dolfinx.fem.dirichletbc(0.0, d0, V0), dolfinx.fem.dirichletbc(0.0, d1, V1)]
     k = 2.0
     spring = _Spring(k, _owned_dof_near(V0, [1.0, 0, 0]), _owned_dof_near(V1, [2.0, 0, 0]))
     solver = NonlinearSolver([F0, F1], [u0, u1], J=J, bcs=bcs, contributions=[spring],
@@ -377,3 +381,126 @@ def test_extra_iterations_go_on_only_while_the_residual_keeps_falling(comm):
     assert not results["slow"].converged and results["slow"].iterations == 12
     with pytest.raises(Exception, match="extra_iterations"):
         SolverOptions(extra_iterations=-1)
+
+
+class _SwitchedSpring(_Spring):
+    """The spring of :class:`_Spring` whose pattern is always there but which acts only when ``on``:
+    off, its entries are explicit zeros, as a contact pair of the search skin out of contact."""
+
+    def __init__(self, k, a_local, b_local):
+        super().__init__(k, a_local, b_local)
+        self.on = False
+
+    def add_residual(self, b):
+        if self.on:
+            super().add_residual(b)
+        else:
+            b.assemble()
+
+    def add_jacobian(self, A):
+        k, self.k = self.k, (self.k if self.on else 0.0)
+        super().add_jacobian(A)
+        self.k = k
+
+
+def _two_bars(comm, prefix, **options):
+    (V0, V1), (u0, u1), (v0, v1), bcs = _bar_pair(comm, 6, 5)
+    F0 = (1 + u0**2) * ufl.inner(ufl.grad(u0), ufl.grad(v0)) * ufl.dx - v0 * ufl.dx
+    F1 = ufl.inner(ufl.grad(u1), ufl.grad(v1)) * ufl.dx
+    J = [[ufl.derivative(F0, u0), None], [None, ufl.derivative(F1, u1)]]
+    spring = _SwitchedSpring(2.0, _owned_dof_near(V0, [1.0, 0, 0]), _owned_dof_near(V1, [2.0, 0, 0]))
+    solver = NonlinearSolver([F0, F1], [u0, u1], J=J, bcs=bcs, contributions=[spring],
+                             options=SolverOptions(atol=1e-12, linear_solver="mumps", **options), prefix=prefix)
+    return solver, spring, (u0, u1)
+
+
+@pytest.mark.mpi
+def test_factorizing_the_nonzeros_only_gives_the_same_newton_iterates(comm):
+    """``factor_nonzeros_only``: the factorized matrix drops the spring's zero entries while it is off and
+    takes them in when it comes on; every Newton iterate is the same as with the whole matrix."""
+    runs = {}
+    for flag in (False, True):
+        solver, spring, u = _two_bars(comm, f"t_nzc{int(flag)}_", factor_nonzeros_only=flag)
+        reports = [solver.solve()]
+        spring.on = True
+        reports.append(solver.solve())
+        runs[flag] = (reports, [ui.x.array.copy() for ui in u], solver)
+    (r_full, u_full, s_full), (r_nz, u_nz, s_nz) = runs[False], runs[True]
+    for a, b in zip(r_full, r_nz):
+        assert a.converged and b.converged
+        assert a.iterations == b.iterations
+        np.testing.assert_allclose(b.residual_norms, a.residual_norms, rtol=1e-10, atol=1e-14)
+    for a, b in zip(u_full, u_nz):
+        np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-14)
+    assert s_full._nonzero is None
+    P = s_nz._nonzero.P
+    assert P.handle != s_nz.A.handle
+    # the spring's off-diagonal pair is kept once it was on; the clamped ends' row and column
+    # couplings (one pair per bar) are zeros in A, set so by the Dirichlet conditions, and left out
+    n_A = s_nz.A.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)["nz_used"]
+    n_P = P.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)["nz_used"]
+    assert n_P == n_A - 4
+    assert s_nz._nonzero.rebuilds == 2  # at the first Jacobian and when the spring came on
+    # MUMPS got its controls (they were dropped from the options database before its first factorization)
+    F = s_nz.snes.getKSP().getPC().getFactorMatrix()
+    assert F.getMumpsIcntl(7) == 5 and F.getMumpsIcntl(14) == 200 and F.getMumpsIcntl(24) == 1
+    s_nz.destroy()
+    assert not any(k.startswith("t_nzc1_") for k in PETSc.Options().getAll())
+
+
+@pytest.mark.mpi
+def test_nonzero_copy_drops_zeros_and_round_off_and_rebuilds_only_for_new_entries(comm):
+    from contour_fenicsx.solvers.sparsity import NonzeroCopy
+
+    n_local = 5
+    N = n_local * comm.size
+    r0 = n_local * comm.rank
+    A = PETSc.Mat().createAIJ(size=((n_local, N), (n_local, N)), nnz=(3, 2), comm=comm)
+    A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
+    far = (r0 + 4 + n_local) % N  # an off-diagonal entry, on another rank's columns under MPI
+
+    def fill(far_value, tiny):
+        A.zeroEntries()
+        for i in range(r0, r0 + n_local):
+            A.setValue(i, i, 4.0)
+            if i + 1 < N:
+                A.setValue(i, i + 1, -1.0 if i % 2 else 0.0)  # every other one an explicit zero
+        A.setValue(r0 + 2, far, far_value)
+        A.setValue(r0 + 3, (r0 + 3 + 2) % N, tiny)
+        A.assemble()
+
+    def entries(M):
+        return int(M.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)["nz_used"])
+
+    fill(0.0, 0.0)
+    c = NonzeroCopy(comm)
+    P = c.create_like(A)
+    assert c.update(A)
+    n_kept = comm.allreduce(sum(1 for i in range(r0, r0 + n_local) if i + 1 < N and i % 2) + n_local)
+    assert entries(P) == n_kept
+    fill(0.0, 1e-15)  # round-off next to a 4.0 diagonal: still dropped, no rebuild
+    assert not c.update(A) and entries(P) == n_kept
+    fill(2.5, 0.0)  # a new coupling: rebuilt with it
+    assert c.update(A) and entries(P) == n_kept + comm.size
+    x = A.createVecRight()
+    x.setArray(np.arange(r0, r0 + n_local, dtype=float))
+    ya, yp = A.createVecLeft(), P.createVecLeft()
+    A.mult(x, ya)
+    P.mult(x, yp)
+    assert np.allclose(ya.getArray(), yp.getArray())
+    fill(0.0, 0.0)  # gone again: it stays in the pattern (no rebuild), with value 0
+    assert not c.update(A) and entries(P) == n_kept + comm.size
+    assert P.getValue(r0 + 2, far) == 0.0 if P.getOwnershipRange()[0] <= r0 + 2 < P.getOwnershipRange()[1] else True
+    c.invalidate()  # the source was re-preallocated: start afresh, the stale coupling falls out
+    assert c.update(A) and entries(P) == n_kept
+    c.destroy()
+    A.destroy()
+
+
+def test_factor_nonzeros_only_needs_an_aij_matrix():
+    from contour_fenicsx.errors import InputError
+
+    with pytest.raises(InputError, match="aij"):
+        SolverOptions(factor_nonzeros_only=True, matrix_type="baij")
+    with pytest.raises(InputError, match="True or False"):
+        SolverOptions(factor_nonzeros_only=1)

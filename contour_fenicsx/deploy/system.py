@@ -168,11 +168,14 @@ class DeviceSystem:
         contact reach positions far outside the device, where a candidate
         rebuild costs seconds (measured: 1.2 s instead of 5 ms per rebuild
         for the 2 x 12 crimp).
+        MUMPS factorizes the Jacobian's nonzeros only
+        (``SolverOptions.factor_nonzeros_only``): most contact entries of the
+        pattern are pairs of the search skin out of contact.
         """
         b = beam.default_solver_options()
         return SolverOptions(linear_solver="mumps", matrix_type="aij", atol=max(b.atol, 1e-11), rtol=1e-9,
                              update_atol=b.update_atol, max_iterations=12, line_search="basic",
-                             divergence_tolerance=1e3)
+                             divergence_tolerance=1e3, factor_nonzeros_only=True)
 
     def _make_solver(self) -> NonlinearSolver:
         beam = self.beam

@@ -130,6 +130,16 @@ class SolverOptions:
             on Case I: one cut step's residual fell from 0.27 to 0.03 N over
             its last four iterations). 0: off.
         extra_progress: See ``extra_iterations``.
+        factor_nonzeros_only: Factorize a copy of the Jacobian without its
+            explicit zeros (:class:`~contour_fenicsx.solvers.sparsity.NonzeroCopy`)
+            instead of the Jacobian itself. For contact: the pattern holds
+            every candidate pair of the search skin, most of them out of
+            contact at any one iterate. Measured on the Case I blooming
+            (2 x 12 wires, 17642 dofs): 0.09 s instead of 0.30-0.40 s per
+            MUMPS factorization. The solve is the same (KSP ``preonly``
+            applies the factors of a matrix equal to the Jacobian but for
+            entries at round-off level, below 1e-14 of their row's largest).
+            Without contributions that add entries it has no effect.
         matrix_type: ``"aij"`` (default) or ``"baij"``: a blocked matrix with
             the block size of the unknown's space, assembled from the single
             Jacobian form (faster insertion and factorization for vector
@@ -151,6 +161,7 @@ class SolverOptions:
     divergence_tolerance: float = 0.0
     extra_iterations: int = 0
     extra_progress: float = 0.5
+    factor_nonzeros_only: bool = False
     matrix_type: str = "aij"
     petsc_options: dict = field(default_factory=dict)
 
@@ -161,6 +172,10 @@ class SolverOptions:
             )
         if self.matrix_type not in ("aij", "baij"):
             raise InputError(f"matrix_type must be 'aij' or 'baij', got {self.matrix_type!r}")
+        if not isinstance(self.factor_nonzeros_only, bool):
+            raise InputError(f"factor_nonzeros_only must be True or False, got {self.factor_nonzeros_only!r}")
+        if self.factor_nonzeros_only and self.matrix_type != "aij":
+            raise InputError("factor_nonzeros_only needs matrix_type='aij'")
         if self.max_iterations < 1:
             raise InputError(f"max_iterations must be >= 1, got {self.max_iterations}")
         if self.extra_iterations < 0 or not (0.0 < self.extra_progress < 1.0):
@@ -276,6 +291,11 @@ class NonlinearSolver:
         self._fnorms: list[float] = []
         self._callback_error = None
         self.A = None
+        self._nonzero = None
+        if self.options.factor_nonzeros_only:
+            from contour_fenicsx.solvers.sparsity import NonzeroCopy
+
+            self._nonzero = NonzeroCopy(self.comm)
         self.b = dolfinx.fem.petsc.create_vector(self.spaces, kind="mpi")
         self.x = dolfinx.fem.petsc.create_vector(self.spaces, kind="mpi")
         self._blocks = self.b.getAttr("_blocks")
@@ -344,8 +364,13 @@ class NonlinearSolver:
         for k, v in settings.items():
             opts[f"{p}{k}"] = v
         self.snes.setFromOptions()
+        # MUMPS reads its controls from the options database at every symbolic factorization (the
+        # first one comes after this, and a pattern change resets the PC), so they stay there until
+        # destroy(); the rest was consumed by setFromOptions.
+        self._kept_options = [f"{p}{k}" for k in settings if k.startswith("mat_mumps_")]
         for k in settings:
-            del opts[f"{p}{k}"]
+            if f"{p}{k}" not in self._kept_options:
+                del opts[f"{p}{k}"]
         self.snes.setFunction(self._residual_cb, self.b)
         if o.max_update_norm > 0 or o.break_cycles or self.update_limiter is not None:
             cap = float(o.max_update_norm)
@@ -444,6 +469,8 @@ class NonlinearSolver:
                 self._extended.update(self.A, extra)
                 self.snes.getKSP().getPC().reset()
                 self.pattern_updates += 1
+                if self._nonzero is not None:
+                    self._nonzero.invalidate()
                 return
             self.A = self._extended.create(extra)
         else:
@@ -451,7 +478,9 @@ class NonlinearSolver:
                 return
             self.A = dolfinx.fem.petsc.create_matrix(self.J, kind="mpi")
         self.A.setOptionsPrefix(f"{self.prefix}A_")
-        self.snes.setJacobian(self._jacobian_cb, self.A, self.A)
+        # without contributions' entries the pattern is the forms' own: nothing to drop
+        P = self.A if self._nonzero is None or self._extended is None else self._nonzero.create_like(self.A)
+        self.snes.setJacobian(self._jacobian_cb, self.A, P)
 
     # -- callbacks ---------------------------------------------------------------
     def _assign(self, x: PETSc.Vec) -> None:
@@ -470,6 +499,11 @@ class NonlinearSolver:
     def _jacobian_cb(self, _snes, x: PETSc.Vec, A: PETSc.Mat, P: PETSc.Mat) -> None:
         try:
             self._jacobian(x, A)
+            if self._nonzero is not None and P.handle != A.handle:
+                t0 = time.perf_counter()
+                if self._nonzero.update(A):
+                    self.snes.getKSP().getPC().reset()
+                self._timers["jac"] += time.perf_counter() - t0
         except Exception as exc:
             self._callback_error = exc
             raise
@@ -566,10 +600,17 @@ class NonlinearSolver:
         return self.A
 
     def destroy(self) -> None:
-        """Free the PETSc objects."""
+        """Free the PETSc objects (and this solver's entries in the options database)."""
         for obj in (self.snes, self.A, self.b, self.x):
             if obj is not None:
                 obj.destroy()
+        if self._nonzero is not None:
+            self._nonzero.destroy()
+        opts = PETSc.Options()
+        for k in getattr(self, "_kept_options", ()):
+            if opts.hasName(k):
+                del opts[k]
+        self._kept_options = []
 
     def __del__(self) -> None:
         try:

@@ -143,3 +143,101 @@ def create_extended_matrix(
         ``assemble_matrix`` and ``setValues(..., ADD_VALUES)``.
     """
     return ExtendedPattern(J_forms, layout).create(extra)
+
+
+class NonzeroCopy:
+    """The nonzero entries of an AIJ matrix, as a matrix of their own: the one to factorize.
+
+    A contact Jacobian's pattern holds every candidate pair within the search
+    skin and stays put between candidate rebuilds, so most of its contact
+    entries are explicit zeros at any one iterate (pairs not in contact). A
+    direct solver factorizes them as if they were coupled. This copy keeps the
+    diagonal and the entries larger than ``drop_tol`` times the largest of
+    their row, now or at any update since its pattern was last built (entries
+    at round-off level come and go between iterates and would force a rebuild
+    at each). Its pattern is rebuilt, and so factorized symbolically anew, only
+    when such an entry appears outside it.
+
+    Measured on the Jacobian of the Case I blooming (2 x 12 wires, 17642 dofs,
+    798220 entries, 473909 of them nonzero): MUMPS's numeric factorization
+    took 0.09 s instead of 0.30-0.40 s, with 4.2e8 flops instead of 3.4e9.
+
+    Args:
+        comm: The matrix's communicator (rebuild decisions are collective).
+        drop_tol: Entries at most this fraction of their row's largest are
+            left out (round-off: their effect on the factors is below the
+            factorization's own).
+        grow_limit: When the sticky pattern holds more than this many times
+            the entries kept now, a rebuild starts afresh from those.
+    """
+
+    def __init__(self, comm, *, drop_tol: float = 1e-14, grow_limit: float = 1.25) -> None:
+        if not (0.0 <= drop_tol < 1e-6):
+            raise ValueError(f"drop_tol must lie in [0, 1e-6), got {drop_tol!r}")
+        if not grow_limit >= 1.0:
+            raise ValueError(f"grow_limit must be >= 1, got {grow_limit!r}")
+        self.comm = comm
+        self.drop_tol = float(drop_tol)
+        self.grow_limit = float(grow_limit)
+        self.P: PETSc.Mat | None = None
+        self._source = None  # (indptr, indices) of the source pattern the masks refer to
+        self._keep: np.ndarray | None = None
+        self.rebuilds = 0
+
+    def invalidate(self) -> None:
+        """The source matrix was re-preallocated: the next :meth:`update` starts afresh."""
+        self._source = None
+
+    def create_like(self, A: PETSc.Mat) -> PETSc.Mat:
+        """A matrix of ``A``'s layout and pattern, to be filled by :meth:`update`."""
+        if self.P is not None:
+            self.P.destroy()
+        self.P = A.duplicate(copy=False)
+        self._source = None
+        return self.P
+
+    def update(self, A: PETSc.Mat) -> bool:
+        """Copy ``A``'s entries into :attr:`P` (collective); True when the pattern of ``P`` was rebuilt."""
+        from mpi4py import MPI
+
+        indptr, indices, data = A.getValuesCSR()
+        n_rows = len(indptr) - 1
+        same_source = (self._source is not None and np.array_equal(self._source[0], indptr)
+                       and np.array_equal(self._source[1], indices))
+        if not same_source:
+            self._rows = np.repeat(np.arange(n_rows), np.diff(indptr))
+            self._diag = indices == self._rows + A.getOwnershipRange()[0]
+            self._source = (indptr.copy(), indices.copy())
+            self._keep = None
+        a = np.abs(data)
+        row_max = np.zeros(n_rows)
+        if len(a):
+            filled = np.diff(indptr) > 0
+            row_max[filled] = np.maximum.reduceat(a, indptr[:-1][filled])
+        kept = (a > self.drop_tol * row_max[self._rows]) | self._diag
+        rebuild_here = self._keep is None or bool(np.any(kept & ~self._keep))
+        if self.comm.allreduce(rebuild_here, op=MPI.LOR):
+            keep = kept if self._keep is None else (kept | self._keep)
+            if np.count_nonzero(keep) > self.grow_limit * np.count_nonzero(kept):
+                keep = kept
+            self._keep = keep
+            ptr = np.zeros(n_rows + 1, dtype=PETSc.IntType)
+            ptr[1:] = np.cumsum(np.bincount(self._rows[keep], minlength=n_rows))
+            self._ptr = ptr
+            self._cols = indices[keep].astype(PETSc.IntType)
+            self._rowmap = np.arange(n_rows, dtype=PETSc.IntType) + A.getOwnershipRange()[0]
+            self.P.setPreallocationCSR((ptr, self._cols, data[keep]))
+            self.P.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+            self.P.assemble()
+            self.rebuilds += 1
+            return True
+        self.P.setValuesIJV(self._ptr, self._cols, data[self._keep], addv=PETSc.InsertMode.INSERT_VALUES,
+                            rowmap=self._rowmap)
+        self.P.assemble()
+        return False
+
+    def destroy(self) -> None:
+        """Free the copy."""
+        if self.P is not None:
+            self.P.destroy()
+            self.P = None
