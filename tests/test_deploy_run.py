@@ -185,15 +185,25 @@ def _deploy_code(out: Path, anatomy: Path, *extra: str) -> int:
 
 @pytest.mark.mpi
 def test_a_run_stopped_inside_a_stage_resumes_from_its_partial_checkpoint(staged, capsys):
-    """--max-wall-time 0 stops after the crimp, then after each step, with a partial checkpoint (exit status
-    75); resuming goes on with the same steps: the state, the stage records and the history are those of the
-    uninterrupted run, and no partial checkpoint is left once the stages have finished."""
+    """--max-wall-time 0 stops after every step, with a partial checkpoint (exit status 75): twice in the
+    crimp's settling against the catheter, twice in the settling of stage 1. Resuming goes on with the same
+    steps: the state, the stage records and the history are those of the uninterrupted run, and no partial
+    checkpoint is left once the stages have finished."""
     comm, root, anatomy, out, m = staged
     run = root / "stopped"
     assert _deploy_code(run, anatomy, "--stop-after", "approach", "--max-wall-time", "0") == 75
     ck = run / "checkpoints"
-    assert (ck / "crimp.json").is_file() and not list(ck.glob("settle*"))
     assert "continue with --resume" in capsys.readouterr().err or comm.rank != 0
+    assert not (ck / "crimp.json").exists() and not (ck / "crimped_state.npz").exists()
+    first = json.loads((ck / "crimp.partial.json").read_text())
+    assert first["after"] is None and len(list(ck.glob(f"crimp.partial.rank*of{comm.size}.pkl"))) == comm.size
+    # resumed inside the crimp: the drive onto the crimped shape is not run again, the settling goes on
+    assert _deploy_code(run, anatomy, "--stop-after", "approach", "--max-wall-time", "0", "--resume") == 75
+    second = json.loads((ck / "crimp.partial.json").read_text())
+    assert second["record"]["steps"] == first["record"]["steps"] + 1
+    assert second["t"] > first["t"] and len(second["history"]) == len(first["history"]) + 1
+    assert _deploy(run, anatomy, "--stop-after", "crimp", "--resume")["stopped_after"] == "crimp"
+    assert (ck / "crimp.json").is_file() and not list(ck.glob("*.partial.*")) and not list(ck.glob("settle*"))
     for k in (1, 2):  # one settling step each
         assert _deploy_code(run, anatomy, "--stop-after", "approach", "--max-wall-time", "0", "--resume") == 75
         part = json.loads((ck / "settle.partial.json").read_text())

@@ -144,11 +144,14 @@ class Deployment:
             ``snapshot(stage, t, deployment)`` every ``output_every`` steps and
             at the end of each stage, and ``stage_done(record)`` (output
             writers); optional.
-        checkpoint_every_s: Inside a stage (after the crimp), a partial
-            checkpoint of the committed state is written when this much wall
-            time has passed since the last one (0: after every step); a
-            resumed run continues from it with the same steps. Needs
-            ``checkpoint_dir``.
+        checkpoint_every_s: Inside a stage, a partial checkpoint of the
+            committed state is written when this much wall time has passed
+            since the last one (0: after every step); a resumed run continues
+            from it with the same steps. Needs ``checkpoint_dir``. In the crimp
+            only its settling against the catheter writes them: the drive onto
+            the crimped shape runs the beam alone (minutes for the full device)
+            and a stop requested during it takes effect at the first settling
+            step.
         max_wall_time_s: Stop after the first step that ends this long after
             the start (wall time, s), with a partial checkpoint
             (:class:`~contour_fenicsx.errors.RunStopped`); ``None``: no limit.
@@ -356,13 +359,7 @@ class Deployment:
     # ------------------------------------------------------------ partial checkpoints
     def _after_step(self, name: str, rec: StageRecord, *, t: float, segment: int, t_segment_start: float,
                     t1: float, dt_next: float, wall_s: float, newton: int) -> None:
-        """After an accepted step: a partial checkpoint when one is due, and the stop (collective).
-
-        Not inside the crimp (stage 0 builds its system in the braid frame and is checkpointed as a whole
-        by the crimped-state file): a stop requested there takes effect once it has finished.
-        """
-        if name == "crimp":
-            return
+        """After an accepted step: a partial checkpoint when one is due, and the stop (collective)."""
         ck = self.checkpoint_dir
         save, stop = self._due(partial=ck is not None)
         if ck is not None and (save or stop):
@@ -464,16 +461,19 @@ class Deployment:
         bm = build_braid_mesh(self.braid_params, comm=self.comm, merge_hub=True, with_diagnostics=False)
         beam = self._beam(bm)
         target = CrimpTarget.from_braid(bm, lumen_radius_mm=p.catheter_radius_mm)
-        rec = StageRecord(name="crimp", t_start=0.0)
+        resuming = self._resuming("crimp")
+        rec = self._stage_record("crimp")
+        wall0 = rec.wall_time_s  # a resumed crimp: the time its run before the partial checkpoint took
         tic = time.perf_counter()
         T = p.crimp_time_s
-        path_records = drive_onto_crimped_shape(beam, target, t0=0.0, duration=T)
-        rec.steps += len(path_records)
-        rec.cuts += sum(r.cuts for r in path_records)
-        rec.newton_iterations += sum(r.iterations for r in path_records)
-        rec.wall_time_s += time.perf_counter() - tic
-        self.log.info("deploy crimp: on the crimped shape (length %.2f mm) after %d steps, %d Newton its, %.1f s",
-                      target.length_mm, rec.steps, rec.newton_iterations, rec.wall_time_s)
+        if not resuming:
+            path_records = drive_onto_crimped_shape(beam, target, t0=0.0, duration=T)
+            rec.steps += len(path_records)
+            rec.cuts += sum(r.cuts for r in path_records)
+            rec.newton_iterations += sum(r.iterations for r in path_records)
+            rec.wall_time_s += time.perf_counter() - tic
+            self.log.info("deploy crimp: on the crimped shape (length %.2f mm) after %d steps, %d Newton its, "
+                          "%.1f s", target.length_mm, rec.steps, rec.newton_iterations, rec.wall_time_s)
         hub, d = target.hub, target.direction
         tip = 1.0 + target.length_mm + TIP_CLEARANCE_MM
         cath = CatheterLumen(hub - d, d, p.catheter_radius_mm, tip, wall_thickness_mm=p.catheter_wall_mm)
@@ -487,11 +487,17 @@ class Deployment:
         # the prescribed centrelines' reactions (the wires held on the crimped shape) fade out over the first
         # half of the settling instead of coming free in its first step
         own = system.owned_vertices_except_hub()
-        reaction = system.static_residual_beam()[beam.translation_dofs()[own]]
+        if resuming:  # the reactions come back with the state (the load is part of the checkpoint)
+            reaction = np.zeros((len(own), 3))
+        else:
+            reaction = system.static_residual_beam()[beam.translation_dofs()[own]]
         system.fade_out_reactions(own, reaction, t=T, fade_time_s=0.5 * p.crimp_settle_time_s)
+        if resuming:
+            self._resume_crimp(self._pending)
         self._run_stage("crimp", T + p.crimp_settle_time_s, p.crimp_settle_time_s / 10,
                         dt_initial=p.crimp_settle_time_s / 100, record=rec)
-        rec.wall_time_s = time.perf_counter() - tic  # the whole stage, building the coupled system included
+        # the whole stage, building the coupled system included
+        rec.wall_time_s = wall0 + time.perf_counter() - tic
         self._finish(rec)
         z = (beam.vertex_positions() - hub) @ d  # the settled length (the wires relax along the lumen too)
         self.crimp_length_mm = self.comm.allreduce(float(z.max(initial=0.0)), op=MPI.MAX)
@@ -505,6 +511,13 @@ class Deployment:
         self._free_model_solvers(beam)  # the drive onto the crimped shape solved with the beam's own solver
         self.system = None
         return meta
+
+    def _resume_crimp(self, meta: dict) -> None:
+        """Restore the crimp's settling from its partial checkpoint (collective; the system is built)."""
+        load_stage_checkpoint(self.checkpoint_dir, "crimp.partial", self.system, comm=self.comm)
+        self._adopt(meta)
+        self.log.info("deploy: resumed inside stage crimp at t=%.6g s (partial checkpoint, %d steps of it done)",
+                      self.t, meta["record"]["steps"])
 
     def place(self, crimped: Path) -> None:
         """Build the placed device, the wall and the coupled system from a crimped-state file.
@@ -722,9 +735,12 @@ class Deployment:
                 raise InputError("Deployment.run needs a checkpoint folder or a crimped-state file")
             if not ("crimp" in done and crimp_file.is_file()):
                 done = set()  # nothing after a missing crimp can be trusted
-                self._drop_partials(STAGES)
+                pend = self._read_partial("crimp", after=None) if resume else None
+                self._drop_partials(STAGES if pend is None else STAGES[1:])
+                self._pending = pend
                 self.crimp(crimp_file)
                 self._write_stage_meta("crimp")
+                self._drop_partials(["crimp"])
                 if self._due(partial=False)[1]:
                     self._stop("after the crimp", self.t)
         imported = False
@@ -775,28 +791,39 @@ class Deployment:
             self._release_hub(t=float(meta["schedule"]["t"].get("release", [meta["t"]])[0]))
             self._release_laws()
         load_stage_checkpoint(ck, name, self.system, comm=self.comm)
-        self.t = float(meta["t"])
-        self.records = [StageRecord(**r) for r in meta["records"]]
-        self.history = list(meta.get("history", []))
-        beam = self.system.beam
-        beam.t = self.t
-        self.wall.time = self.t
-        self.system.prepare(self.t, float(self.history[-1]["dt_s"]) if self.history else 1e-3)
-        self.system.catheter.commit()
-        if self.sink is not None:
-            self.sink.resume(self.history)
+        self._adopt(meta)
         if name == stage:
             self.log.info("deploy: resumed after stage %s at t=%.6g s", name, self.t)
         else:
             self.log.info("deploy: resumed inside stage %s at t=%.6g s (partial checkpoint, %d steps of it done)",
                           stage, self.t, meta["record"]["steps"])
 
-    def _read_partial(self, stage: str, *, after: str) -> dict | None:
-        """The partial checkpoint of ``stage`` if it continues the finished stage ``after`` (collective)."""
+    def _adopt(self, meta: dict) -> None:
+        """Take the time, records and history of a loaded checkpoint; set the system to its time."""
+        self.t = float(meta["t"])
+        self.records = [StageRecord(**r) for r in meta["records"]]
+        self.history = list(meta.get("history", []))
+        self.system.beam.t = self.t
+        if self.wall is not None:
+            self.wall.time = self.t
+        self.system.prepare(self.t, float(self.history[-1]["dt_s"]) if self.history else 1e-3)
+        self.system.catheter.commit()
+        if self.sink is not None:
+            self.sink.resume(self.history)
+
+    def _read_partial(self, stage: str, *, after: str | None) -> dict | None:
+        """The partial checkpoint of ``stage`` if it continues the finished stage ``after`` (``None``: the
+        crimp's, which continues nothing) (collective)."""
         meta = read_stage_meta(self.checkpoint_dir, f"{stage}.partial") if self.comm.rank == 0 else None
         meta = self.comm.bcast(meta, root=0)
         if meta is None:
             return None
+        if after is None:
+            if meta.get("after") is not None:
+                self.log.warning("deploy: ignoring the partial checkpoint of stage %s (it follows stage %s)",
+                                 stage, meta.get("after"))
+                return None
+            return dict(meta, stage=stage)
         prev = read_stage_meta(self.checkpoint_dir, after) if after != "crimp" else None
         after_t = None if prev is None else prev["t"]
         if after == "crimp":  # its record came with the crimped-state file
