@@ -440,7 +440,7 @@ def test_factorizing_the_nonzeros_only_gives_the_same_newton_iterates(comm):
     n_A = s_nz.A.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)["nz_used"]
     n_P = P.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)["nz_used"]
     assert n_P == n_A - 4
-    assert s_nz._nonzero.rebuilds == 2  # at the first Jacobian and when the spring came on
+    assert s_nz._nonzero.rebuilds == 2  # at the first Jacobian of each solve (the spring came on between)
     # MUMPS got its controls (they were dropped from the options database before its first factorization)
     F = s_nz.snes.getKSP().getPC().getFactorMatrix()
     assert F.getMumpsIcntl(7) == 5 and F.getMumpsIcntl(14) == 200 and F.getMumpsIcntl(24) == 1
@@ -504,3 +504,49 @@ def test_factor_nonzeros_only_needs_an_aij_matrix():
         SolverOptions(factor_nonzeros_only=True, matrix_type="baij")
     with pytest.raises(InputError, match="True or False"):
         SolverOptions(factor_nonzeros_only=1)
+
+
+@pytest.mark.mpi
+def test_lagged_rows_are_reused_within_a_solve_and_the_solution_is_the_same(comm):
+    """``lagged_blocks``: the rows of a linear unknown (bar 1) reused from the first Jacobian give the same
+    Newton iterates; those of the nonlinear one (bar 0, stiffness 1 + u^2) a modified Newton with the same
+    solution."""
+    full, spring, u_full = _two_bars(comm, "t_lag_full_")
+    spring.on = True
+    r_full = full.solve()
+    assert r_full.converged and full.lagged_reuses == 0
+    lin, spring, u_lin = _two_bars(comm, "t_lag_lin_", lagged_blocks=(1,))
+    spring.on = True
+    r_lin = lin.solve()
+    assert r_lin.converged and r_lin.iterations == r_full.iterations
+    assert lin.lagged_reuses == r_lin.iterations - 1  # every Jacobian after the first of the solve
+    np.testing.assert_allclose(r_lin.residual_norms, r_full.residual_norms, rtol=1e-10, atol=1e-14)
+    # the reused rows hold what a fresh assembly gives (bar 1 is linear; the spring is added anew each time)
+    A_lag = lin.assemble_jacobian().copy()
+    A_new = full.assemble_jacobian()
+    A_lag.axpy(-1.0, A_new)
+    assert A_lag.norm() < 1e-12 * A_new.norm()
+    mod, spring, u_mod = _two_bars(comm, "t_lag_mod_", lagged_blocks=(0,))
+    spring.on = True
+    r_mod = mod.solve()
+    assert r_mod.converged and r_mod.iterations > r_full.iterations  # linear convergence on bar 0
+    for a, b in zip(u_full, u_mod):
+        np.testing.assert_allclose(b.x.array, a.x.array, atol=1e-9)
+    # a second solve assembles its lagged rows afresh at its first Jacobian
+    n = mod.lagged_reuses
+    r2 = mod.solve()
+    assert r2.converged and mod.lagged_reuses == n + max(r2.iterations - 1, 0)
+
+
+def test_lagged_blocks_are_checked():
+    from contour_fenicsx.errors import InputError
+
+    with pytest.raises(InputError, match="tuple"):
+        SolverOptions(lagged_blocks=[1])
+    with pytest.raises(InputError, match="aij"):
+        SolverOptions(lagged_blocks=(0,), matrix_type="baij")
+    comm = MPI.COMM_WORLD
+    with pytest.raises(InputError, match="beyond"):
+        _two_bars(comm, "t_lag_bad_", lagged_blocks=(2,))
+    with pytest.raises(InputError, match="at least one"):
+        _two_bars(comm, "t_lag_all_", lagged_blocks=(0, 1))

@@ -255,12 +255,14 @@ class Deployment:
         return ContactOptions(exclusion_ramp_mm=self.p.pole_contact_ramp_mm,
                               geometric_tangent=self.p.contact_geometric_tangent)
 
-    def _solver_options(self, beam):
+    def _solver_options(self, beam, *, wall: bool):
+        """Newton options of the coupled system (``wall``: the wall is its second unknown)."""
         o = DeviceSystem.options_for(beam)
         return dataclasses.replace(o, atol=self.p.newton_atol_N, rtol=self.p.newton_rtol,
                                    line_search=self.p.newton_line_search,
                                    stagnation_atol=self.p.newton_stagnation_atol_N, break_cycles=True,
-                                   extra_iterations=self.p.newton_extra_iterations)
+                                   extra_iterations=self.p.newton_extra_iterations,
+                                   lagged_blocks=(1,) if wall and self.p.wall_tangent_per_step else ())
 
     @staticmethod
     def _free_model_solvers(model) -> None:
@@ -481,7 +483,8 @@ class Deployment:
                               catheter=cath, laws=self._laws(), hub_path=lambda t: np.zeros(3),
                               catheter_path=lambda t: (p.catheter_radius_mm, tip),
                               max_penetration_mm=p.max_penetration_wire_radii * self.r_wire,
-                              solver_options=self._solver_options(beam), contact_options=self._contact_options())
+                              solver_options=self._solver_options(beam, wall=False),
+                              contact_options=self._contact_options())
         self.system = system
         self.t = T
         # the prescribed centrelines' reactions (the wires held on the crimped shape) fade out over the first
@@ -580,7 +583,7 @@ class Deployment:
                               catheter=cath, laws=self._laws(), wall=wall, hub_path=sched.hub_displacement,
                               catheter_path=lambda t: (p.catheter_radius_mm, sched.tip(t)),
                               max_penetration_mm=p.max_penetration_wire_radii * self.r_wire,
-                              solver_options=self._solver_options(beam), grip=grip,
+                              solver_options=self._solver_options(beam, wall=wall is not None), grip=grip,
                               contact_options=self._contact_options(),
                               max_translation_update_mm=p.max_translation_update_wire_radii * self.r_wire,
                               free_translation_update_mm=p.free_translation_update_wire_radii * self.r_wire)

@@ -149,6 +149,15 @@ class DeploymentParameters:
             steps and 93 Newton iterations, 37 of them capped, against 27
             steps and 281 iterations, 185 capped, with the full tangent. The
             residual, and so every converged state, is the same.
+        wall_tangent_per_step: Assemble the wall's Jacobian rows at the first
+            Newton iteration of each step and reuse them for the step's other
+            iterations (``SolverOptions.lagged_blocks``: modified Newton on the
+            wall; its residual, and so every converged state, stays exact; the
+            contact couplings are assembled at every iteration). The wall's
+            interior-facet (HHJ) Jacobian cost 61 ms of each assembly on Case I
+            with 2016 triangles, against 16 ms for the 2 x 12 wires. Measured
+            over 0.03 s of the Case I blooming from a partial checkpoint: the
+            same 9 steps and 58 Newton iterations, 17.2 s instead of 22.1 s.
         pole_contact_ramp_mm: Length along the wires over which wire-wire
             contact fades in next to the pole zones
             (``ContactOptions.exclusion_ramp_mm``): with on/off contact a
@@ -233,6 +242,7 @@ class DeploymentParameters:
     approach_predictor: bool = True
     pole_contact_ramp_mm: float = 1.0
     contact_geometric_tangent: bool = False
+    wall_tangent_per_step: bool = True
     max_translation_update_wire_radii: float = 0.25
     free_translation_update_wire_radii: float = 1.0
     newton_stagnation_atol_N: float = 1e-2
@@ -291,7 +301,7 @@ class DeploymentParameters:
             raise InputError(f"newton_line_search must be basic, bt, l2 or cp, got {self.newton_line_search!r}")
         if not (isinstance(self.newton_extra_iterations, int) and self.newton_extra_iterations >= 0):
             raise InputError(f"newton_extra_iterations must be an integer >= 0, got {self.newton_extra_iterations!r}")
-        for n in ("blooming_predictor", "approach_predictor", "contact_geometric_tangent"):
+        for n in ("blooming_predictor", "approach_predictor", "contact_geometric_tangent", "wall_tangent_per_step"):
             if not isinstance(getattr(self, n), bool):
                 raise InputError(f"DeploymentParameters.{n} must be True or False, got {getattr(self, n)!r}")
         if not (isinstance(self.output_every, int) and self.output_every >= 1):

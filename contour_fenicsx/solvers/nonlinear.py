@@ -140,6 +140,15 @@ class SolverOptions:
             applies the factors of a matrix equal to the Jacobian but for
             entries at round-off level, below 1e-14 of their row's largest).
             Without contributions that add entries it has no effect.
+        lagged_blocks: Unknowns (indices into the solver's list) whose
+            Jacobian rows are assembled at the first Jacobian of each solve
+            and reused for its later iterations: modified Newton on those
+            rows. The residual stays exact, so a converged state is the same;
+            only the convergence rate can change. For a stiff body that moves
+            little within a step beside a nonlinear one (the aneurysm wall
+            beside the wires: its interior-facet HHJ Jacobian took 61 ms of
+            every Jacobian assembly on Case I, the wires' 16 ms). Needs
+            ``matrix_type="aij"``.
         matrix_type: ``"aij"`` (default) or ``"baij"``: a blocked matrix with
             the block size of the unknown's space, assembled from the single
             Jacobian form (faster insertion and factorization for vector
@@ -162,6 +171,7 @@ class SolverOptions:
     extra_iterations: int = 0
     extra_progress: float = 0.5
     factor_nonzeros_only: bool = False
+    lagged_blocks: tuple = ()
     matrix_type: str = "aij"
     petsc_options: dict = field(default_factory=dict)
 
@@ -176,6 +186,11 @@ class SolverOptions:
             raise InputError(f"factor_nonzeros_only must be True or False, got {self.factor_nonzeros_only!r}")
         if self.factor_nonzeros_only and self.matrix_type != "aij":
             raise InputError("factor_nonzeros_only needs matrix_type='aij'")
+        if not (isinstance(self.lagged_blocks, tuple)
+                and all(isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in self.lagged_blocks)):
+            raise InputError(f"lagged_blocks must be a tuple of unknown indices >= 0, got {self.lagged_blocks!r}")
+        if self.lagged_blocks and self.matrix_type != "aij":
+            raise InputError("lagged_blocks needs matrix_type='aij'")
         if self.max_iterations < 1:
             raise InputError(f"max_iterations must be >= 1, got {self.max_iterations}")
         if self.extra_iterations < 0 or not (0.0 < self.extra_progress < 1.0):
@@ -283,6 +298,14 @@ class NonlinearSolver:
         self.layout = BlockLayout(self.spaces)
         self.bc_mask = self._make_bc_mask()
         self.contributions = list(contributions)
+        lagged = tuple(sorted(set(self.options.lagged_blocks)))
+        if any(k >= len(self.u) for k in lagged):
+            raise InputError(f"lagged_blocks {lagged} names an unknown beyond the {len(self.u)} of this solver")
+        if len(lagged) == len(self.u) and lagged:
+            raise InputError("lagged_blocks: at least one unknown's rows must be assembled at every iteration")
+        self._lagged = lagged
+        self._lag_store = None  # the lagged rows' finite element entries of this solve's first Jacobian
+        self.lagged_reuses = 0  # Jacobians that reused them (diagnostics)
         self._pattern_versions = None
         self._extended = None
         self.pattern_updates = 0  # in-place pattern extensions (diagnostics)
@@ -469,6 +492,7 @@ class NonlinearSolver:
                 self._extended.update(self.A, extra)
                 self.snes.getKSP().getPC().reset()
                 self.pattern_updates += 1
+                self._lag_store = None
                 if self._nonzero is not None:
                     self._nonzero.invalidate()
                 return
@@ -532,14 +556,68 @@ class NonlinearSolver:
         A.zeroEntries()
         if self._single_form is not None:
             dolfinx.fem.petsc.assemble_matrix(A, self._single_form, self.bcs, diag=1.0)
+        elif self._lagged and self._lag_store is not None:
+            self._assemble_rows_except(A, self._lagged)
+            ptr, cols, vals, rows = self._lag_store
+            A.setValuesIJV(ptr, cols, vals, rowmap=rows, addv=PETSc.InsertMode.ADD_VALUES)
+            self.lagged_reuses += 1
         else:
             dolfinx.fem.petsc.assemble_matrix(A, self.J, self.bcs, diag=1.0)
+            if self._lagged:
+                A.assemble()
+                self._lag_store = self._capture_rows(A, self._lagged)
         if self.contributions:
             A.assemble(PETSc.Mat.AssemblyType.FLUSH)
             for c in self.contributions:
                 c.add_jacobian(A)
         A.assemble()
         self._timers["jac"] += time.perf_counter() - t0
+
+    def _capture_rows(self, A: PETSc.Mat, blocks) -> tuple:
+        """The entries of the owned rows of these unknowns, as (row pointers, columns, values, global rows)."""
+        indptr, indices, data = A.getValuesCSR()
+        rows = np.sort(np.concatenate([self.layout.local_index[k][:self._n_owned(k)] for k in blocks]))
+        counts = np.diff(indptr)
+        ptr = np.zeros(len(rows) + 1, dtype=PETSc.IntType)
+        ptr[1:] = np.cumsum(counts[rows])
+        mask = np.zeros(len(counts), dtype=bool)
+        mask[rows] = True
+        take = np.repeat(mask, counts)
+        grows = (rows + A.getOwnershipRange()[0]).astype(PETSc.IntType)
+        return ptr, indices[take].astype(PETSc.IntType), data[take].copy(), grows
+
+    def _n_owned(self, k: int) -> int:
+        im = self.spaces[k].dofmap.index_map
+        return im.size_local * self.spaces[k].dofmap.index_map_bs
+
+    def _assemble_rows_except(self, A: PETSc.Mat, skip) -> None:
+        """``assemble_matrix(A, J, bcs, diag=1)`` of dolfinx's blocked layout without the rows of ``skip``."""
+        from dolfinx import cpp as _cpp
+        from dolfinx.fem.assemble import pack_coefficients, pack_constants
+
+        if getattr(self, "_index_sets", None) is None:
+            self._index_sets = _cpp.la.petsc.create_index_sets(
+                [(V.dofmap.index_map, V.dofmap.index_map_bs) for V in self.spaces])
+        iss = self._index_sets
+        bcs = [bc._cpp_object for bc in self.bcs]
+        for i, row in enumerate(self.J):
+            if i in skip:
+                continue
+            for j, a in enumerate(row):
+                if a is None:
+                    continue
+                sub = A.getLocalSubMatrix(iss[i], iss[j])
+                _cpp.fem.petsc.assemble_matrix(sub, a._cpp_object, pack_constants(a), pack_coefficients(a), bcs, True)
+                A.restoreLocalSubMatrix(iss[i], iss[j], sub)
+        A.assemble(PETSc.Mat.AssemblyType.FLUSH)
+        for i, row in enumerate(self.J):
+            a = row[i]
+            if i in skip or a is None or a.function_spaces[0] is not a.function_spaces[1]:
+                continue
+            sub = A.getLocalSubMatrix(iss[i], iss[i])
+            _cpp.fem.petsc.insert_diagonal(sub, a.function_spaces[0], bcs, 1.0)
+            A.restoreLocalSubMatrix(iss[i], iss[i], sub)
+        A.assemble(PETSc.Mat.AssemblyType.FLUSH)  # (the diagonal was inserted, the caller adds)
 
     # -- public API --------------------------------------------------------------
     def solve(self) -> SolveReport:
@@ -551,6 +629,9 @@ class NonlinearSolver:
         """
         self._ensure_matrix()
         self._timers = {"res": 0.0, "jac": 0.0}
+        self._lag_store = None  # each solve assembles its lagged rows once, at its first Jacobian
+        if self._nonzero is not None:
+            self._nonzero.restart()
         dolfinx.fem.petsc.assign(self.u, self.x)
         self.snes.setConvergenceHistory(reset=True)
         t0 = time.perf_counter()

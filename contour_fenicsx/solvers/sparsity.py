@@ -156,7 +156,8 @@ class NonzeroCopy:
     their row, now or at any update since its pattern was last built (entries
     at round-off level come and go between iterates and would force a rebuild
     at each). Its pattern is rebuilt, and so factorized symbolically anew, only
-    when such an entry appears outside it.
+    when such an entry appears outside it, and at the first update after
+    :meth:`restart`.
 
     Measured on the Jacobian of the Case I blooming (2 x 12 wires, 17642 dofs,
     798220 entries, 473909 of them nonzero): MUMPS's numeric factorization
@@ -187,6 +188,16 @@ class NonzeroCopy:
     def invalidate(self) -> None:
         """The source matrix was re-preallocated: the next :meth:`update` starts afresh."""
         self._source = None
+
+    def restart(self) -> None:
+        """Build the pattern afresh at the next :meth:`update`, from the entries of that matrix alone.
+
+        The solver calls it at the start of each solve: the pattern then depends on the solve's own
+        iterates only, and a run resumed from a checkpoint between two solves factorizes the same
+        matrices, in the same order, as the run that wrote it (MUMPS's analysis can depend on the values
+        it sees, not only on the pattern).
+        """
+        self._keep = None
 
     def create_like(self, A: PETSc.Mat) -> PETSc.Mat:
         """A matrix of ``A``'s layout and pattern, to be filled by :meth:`update`."""
