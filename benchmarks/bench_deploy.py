@@ -9,6 +9,14 @@ edge 0.6 mm); ``I``, ``II``, ``III`` are the bundled cases. Recorded: the run's 
 16-18, equilibrium, per-stage steps, Newton iterations and wall time, time in linear solves, assembly,
 contact and commits), the number of wires and ranks, the commit, the total wall time and the peak
 resident memory of rank 0. Runs under ``mpiexec -n N`` too. Not a test: a measurement.
+
+A run longer than one sitting (the ``full`` device) keeps its folder with ``--work DIR`` and stops with a
+partial checkpoint after ``--max-wall-time`` seconds (exit status 75); the same command again resumes it.
+Each invocation is appended to ``DIR/bench_invocations.json``; the JSON file names them all, sums their
+wall times, and says ``"complete": false`` until the deployment has finished.
+
+    .venv/bin/python benchmarks/bench_deploy.py --anatomy I --preset full --work runs/full-I \
+        --max-wall-time 5400 --out benchmarks/results/deploy_full_I.json
 """
 
 from __future__ import annotations
@@ -35,14 +43,26 @@ def main() -> None:
     ap.add_argument("--friction", default="p1")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--work", type=Path, default=None,
+                    help="keep the run in this folder and resume it when it has checkpoints (default: a "
+                         "temporary folder)")
+    ap.add_argument("--max-wall-time", type=float, default=None, metavar="SECONDS",
+                    help="stop with a partial checkpoint after this long (needs --work)")
     args = ap.parse_args()
+    if args.max_wall_time is not None and args.work is None:
+        ap.error("--max-wall-time needs --work (the stopped run must be kept to be resumed)")
     comm = MPI.COMM_WORLD
     from contour_fenicsx.cli import main as cli
 
     with tempfile.TemporaryDirectory() as tmp:
-        folder = Path(comm.bcast(tmp if comm.rank == 0 else None, root=0))
+        if args.work is not None:
+            if comm.rank == 0:
+                args.work.mkdir(parents=True, exist_ok=True)
+            comm.barrier()
+        folder = args.work.resolve() if args.work is not None else Path(comm.bcast(tmp if comm.rank == 0 else None,
+                                                                                     root=0))
         where = ["--case", args.anatomy]
-        if args.anatomy == "sphere":
+        if args.anatomy == "sphere" and not (folder / "anatomy").is_dir():
             from contour_fenicsx.anatomy import save_anatomy
             from contour_fenicsx.meshes.anatomy import generate_sphere_on_tube
 
@@ -56,14 +76,26 @@ def main() -> None:
             cmd += ["--wires-per-layer", str(args.wires_per_layer)]
         for s in args.set:
             cmd += ["--set", s]
+        if args.max_wall_time is not None:
+            cmd += ["--max-wall-time", str(args.max_wall_time)]
+        if (folder / "run" / "checkpoints").is_dir():
+            cmd += ["--resume"]
         tic = time.perf_counter()
         code = cli(cmd)
         wall = time.perf_counter() - tic
         metrics = json.loads((folder / "run" / "metrics.json").read_text()) if code == 0 else None
         peak_mb = comm.allreduce(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, op=MPI.MAX)
+        this = {"commit": git_commit(), "exit_code": code, "wall_time_s": wall, "peak_rss_mb_per_rank": peak_mb,
+                "resumed": "--resume" in cmd}
+        log = folder / "bench_invocations.json"
+        runs = (json.loads(log.read_text()) if log.is_file() else []) + [this] if args.work is not None else [this]
+        if args.work is not None and comm.rank == 0:
+            log.write_text(json.dumps(runs, indent=1))
+    shown = [c for c in cmd if not c.startswith(str(folder)) and c != "--resume"]
     doc = {"benchmark": "bench_deploy", "commit": git_commit(), "ranks": comm.size, "machine": platform.processor(),
-           "command": "contour-fenicsx " + " ".join(c for c in cmd if not c.startswith(str(folder))),
-           "exit_code": code, "wall_time_s": wall, "peak_rss_mb_per_rank": peak_mb,
+           "command": "contour-fenicsx " + " ".join(shown), "complete": code == 0,
+           "exit_code": code, "wall_time_s": sum(r["wall_time_s"] for r in runs),
+           "peak_rss_mb_per_rank": max(r["peak_rss_mb_per_rank"] for r in runs), "invocations": runs,
            "n_wires": None if metrics is None else metrics["n_wires"], "metrics": metrics}
     if comm.rank == 0:
         args.out.parent.mkdir(parents=True, exist_ok=True)

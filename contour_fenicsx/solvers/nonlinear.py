@@ -306,6 +306,7 @@ class NonlinearSolver:
         self._lagged = lagged
         self._lag_store = None  # the lagged rows' finite element entries of this solve's first Jacobian
         self.lagged_reuses = 0  # Jacobians that reused them (diagnostics)
+        self._index_sets = None  # dolfinx's block index sets (for assembling some rows only)
         self._pattern_versions = None
         self._extended = None
         self.pattern_updates = 0  # in-place pattern extensions (diagnostics)
@@ -595,7 +596,7 @@ class NonlinearSolver:
         from dolfinx import cpp as _cpp
         from dolfinx.fem.assemble import pack_coefficients, pack_constants
 
-        if getattr(self, "_index_sets", None) is None:
+        if self._index_sets is None:
             self._index_sets = _cpp.la.petsc.create_index_sets(
                 [(V.dofmap.index_map, V.dofmap.index_map_bs) for V in self.spaces])
         iss = self._index_sets
