@@ -755,6 +755,7 @@ class Deployment:
                 ck.mkdir(parents=True, exist_ok=True)
                 atomic_write_bytes(ck / "crimped_state.npz", self.crimped_state.read_bytes())
             self.comm.barrier()
+            self._drop_partials(["crimp"])  # a crimp of this folder's own, stopped half-way, is replaced
             crimp_file, imported = ck / "crimped_state.npz", True
         self.place(crimp_file)
         if imported:
