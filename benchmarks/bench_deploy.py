@@ -87,10 +87,12 @@ def main() -> None:
         peak_mb = comm.allreduce(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, op=MPI.MAX)
         this = {"commit": git_commit(), "exit_code": code, "wall_time_s": wall, "peak_rss_mb_per_rank": peak_mb,
                 "resumed": "--resume" in cmd}
-        log = folder / "bench_invocations.json"
-        runs = (json.loads(log.read_text()) if log.is_file() else []) + [this] if args.work is not None else [this]
-        if args.work is not None and comm.rank == 0:
-            log.write_text(json.dumps(runs, indent=1))
+        runs = [this]
+        if args.work is not None:  # the earlier sittings of this run come first
+            log = folder / "bench_invocations.json"
+            runs = (json.loads(log.read_text()) if log.is_file() else []) + runs
+            if comm.rank == 0:
+                log.write_text(json.dumps(runs, indent=1))
     shown = [c for c in cmd if not c.startswith(str(folder)) and c != "--resume"]
     doc = {"benchmark": "bench_deploy", "commit": git_commit(), "ranks": comm.size, "machine": platform.processor(),
            "command": "contour-fenicsx " + " ".join(shown), "complete": code == 0,

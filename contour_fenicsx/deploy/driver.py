@@ -490,10 +490,8 @@ class Deployment:
         # the prescribed centrelines' reactions (the wires held on the crimped shape) fade out over the first
         # half of the settling instead of coming free in its first step
         own = system.owned_vertices_except_hub()
-        if resuming:  # the reactions come back with the state (the load is part of the checkpoint)
-            reaction = np.zeros((len(own), 3))
-        else:
-            reaction = system.static_residual_beam()[beam.translation_dofs()[own]]
+        # resuming, the reactions come back with the state (the fading load is part of the checkpoint)
+        reaction = np.zeros((len(own), 3)) if resuming else system.static_residual_beam()[beam.translation_dofs()[own]]
         system.fade_out_reactions(own, reaction, t=T, fade_time_s=0.5 * p.crimp_settle_time_s)
         if resuming:
             self._resume_crimp(self._pending)
