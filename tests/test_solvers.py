@@ -11,7 +11,7 @@ import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from contour_fenicsx.errors import ConvergenceError
+from contour_fenicsx.errors import ConvergenceError, InputError
 from contour_fenicsx.solvers import (
     AdaptiveStepper,
     BlockLayout,
@@ -446,6 +446,31 @@ def test_factorizing_the_nonzeros_only_gives_the_same_newton_iterates(comm):
     assert F.getMumpsIcntl(7) == 5 and F.getMumpsIcntl(14) == 200 and F.getMumpsIcntl(24) == 1
     s_nz.destroy()
     assert not any(k.startswith("t_nzc1_") for k in PETSc.Options().getAll())
+
+
+@pytest.mark.mpi
+def test_the_mumps_ordering_is_chosen_by_name_and_changes_no_iterate(comm):
+    """``mumps_ordering`` reaches MUMPS as ICNTL(7); the orderings give the same Newton iterates (to round-off)."""
+    runs = {}
+    for name, icntl in (("metis", 5), ("qamd", 6), ("amf", 2)):
+        solver, spring, u = _two_bars(comm, f"t_ord_{name}_", factor_nonzeros_only=True, mumps_ordering=name)
+        reports = [solver.solve()]
+        spring.on = True
+        reports.append(solver.solve())
+        F = solver.snes.getKSP().getPC().getFactorMatrix()
+        assert F.getMumpsIcntl(7) == icntl
+        runs[name] = (reports, [ui.x.array.copy() for ui in u])
+        solver.destroy()
+    ref_reports, ref_u = runs["metis"]
+    for name in ("qamd", "amf"):
+        reports, us = runs[name]
+        for a, b in zip(ref_reports, reports):
+            assert b.converged and a.iterations == b.iterations
+            np.testing.assert_allclose(b.residual_norms, a.residual_norms, rtol=1e-8, atol=1e-13)
+        for a, b in zip(ref_u, us):
+            np.testing.assert_allclose(b, a, rtol=1e-10, atol=1e-13)
+    with pytest.raises(InputError, match="mumps_ordering"):
+        SolverOptions(mumps_ordering="nested")
 
 
 @pytest.mark.mpi

@@ -170,12 +170,17 @@ class DeviceSystem:
         for the 2 x 12 crimp).
         MUMPS factorizes the Jacobian's nonzeros only
         (``SolverOptions.factor_nonzeros_only``): most contact entries of the
-        pattern are pairs of the search skin out of contact.
+        pattern are pairs of the search skin out of contact. That pattern
+        changes at most Newton iterations as contacts come and go, and MUMPS
+        analyses each new one, so the ordering is QAMD, whose analysis is
+        cheap (``SolverOptions.mumps_ordering``: in the Case I blooming,
+        analysis plus factorization took 34 % less time than with METIS with
+        2 x 12 wires and 28 % less with 2 x 36).
         """
         b = beam.default_solver_options()
         return SolverOptions(linear_solver="mumps", matrix_type="aij", atol=max(b.atol, 1e-11), rtol=1e-9,
                              update_atol=b.update_atol, max_iterations=12, line_search="basic",
-                             divergence_tolerance=1e3, factor_nonzeros_only=True)
+                             divergence_tolerance=1e3, factor_nonzeros_only=True, mumps_ordering="qamd")
 
     def _make_solver(self) -> NonlinearSolver:
         beam = self.beam

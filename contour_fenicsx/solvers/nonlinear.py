@@ -76,9 +76,10 @@ class Contribution(Protocol):
 
 #: MUMPS controls of every factorization here: null-pivot detection (ICNTL(24)), a workspace 200 %
 #: above MUMPS's estimate (ICNTL(14)), which parallel factorizations with delayed pivots can exceed, and
-#: METIS ordering (ICNTL(7) = 5; measured on the coupled device-wall Jacobian of Case I, 22466 dofs:
-#: refactorization 0.20 s against 0.30 s with MUMPS's automatic choice).
+#: METIS ordering (ICNTL(7) = 5), unless ``SolverOptions.mumps_ordering`` says otherwise.
 MUMPS_ICNTL = {24: 1, 14: 200, 7: 5}
+#: MUMPS's fill-reducing orderings (ICNTL(7)) by name; ``auto`` lets MUMPS choose.
+MUMPS_ORDERINGS = {"amd": 0, "amf": 2, "scotch": 3, "pord": 4, "metis": 5, "qamd": 6, "auto": 7}
 
 
 @dataclass(frozen=True)
@@ -149,6 +150,17 @@ class SolverOptions:
             beside the wires: its interior-facet HHJ Jacobian took 61 ms of
             every Jacobian assembly on Case I, the wires' 16 ms). Needs
             ``matrix_type="aij"``.
+        mumps_ordering: MUMPS's fill-reducing ordering (ICNTL(7)): one of
+            ``amd amf scotch pord metis qamd auto``. METIS gives the sparsest
+            factors of large meshes, but its analysis is the most expensive,
+            and MUMPS analyses anew whenever the pattern it factorizes
+            changes, as it does at most Newton iterations of a contact problem
+            whose contacts come and go (``factor_nonzeros_only``). Measured on
+            the blooming of Case I from partial checkpoints (PETSc log, same
+            Newton iterates): 2 x 12 wires, 17642 dofs, 58 iterations with 37
+            analyses: METIS 1.92 s analysis + 3.08 s factorization, QAMD
+            0.34 s + 2.97 s; 2 x 36 wires, 32 iterations with 31 analyses:
+            METIS 17.6 s + 21.1 s, QAMD 2.4 s + 25.4 s.
         matrix_type: ``"aij"`` (default) or ``"baij"``: a blocked matrix with
             the block size of the unknown's space, assembled from the single
             Jacobian form (faster insertion and factorization for vector
@@ -172,6 +184,7 @@ class SolverOptions:
     extra_progress: float = 0.5
     factor_nonzeros_only: bool = False
     lagged_blocks: tuple = ()
+    mumps_ordering: str = "metis"
     matrix_type: str = "aij"
     petsc_options: dict = field(default_factory=dict)
 
@@ -180,6 +193,8 @@ class SolverOptions:
             raise InputError(
                 f"linear_solver must be one of lu, mumps, superlu_dist, gmres; got {self.linear_solver!r}"
             )
+        if self.mumps_ordering not in MUMPS_ORDERINGS:
+            raise InputError(f"mumps_ordering must be one of {', '.join(MUMPS_ORDERINGS)}, got {self.mumps_ordering!r}")
         if self.matrix_type not in ("aij", "baij"):
             raise InputError(f"matrix_type must be 'aij' or 'baij', got {self.matrix_type!r}")
         if not isinstance(self.factor_nonzeros_only, bool):
@@ -383,7 +398,8 @@ class NonlinearSolver:
                 settings["pc_factor_mat_ordering_type"] = o.ordering
                 settings["pc_factor_shift_type"] = "none"
             if st == "mumps":
-                settings.update({f"mat_mumps_icntl_{k}": v for k, v in MUMPS_ICNTL.items()})
+                icntl = {**MUMPS_ICNTL, 7: MUMPS_ORDERINGS[o.mumps_ordering]}
+                settings.update({f"mat_mumps_icntl_{k}": v for k, v in icntl.items()})
         settings.update(o.petsc_options)
         for k, v in settings.items():
             opts[f"{p}{k}"] = v
