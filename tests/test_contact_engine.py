@@ -202,6 +202,40 @@ def test_the_gauss_newton_tangent_keeps_the_residual_and_drops_the_curvature_ter
 
 
 @pytest.mark.mpi
+def test_tangents_evaluated_with_the_residual_give_the_same_system_with_one_evaluation(comm):
+    """``tangent_with_residual``: the residual and the Jacobian at an iterate are the same as with separate
+    evaluations, and the kernels run once for both; with more slaves than one chunk it falls back to the
+    chunked evaluation."""
+    from contour_fenicsx.contact import ContactOptions
+
+    out = {}
+    for name, opts in (("eager", ContactOptions(tangent_with_residual=True)),
+                       ("separate", ContactOptions(tangent_with_residual=False)),
+                       ("chunked", ContactOptions(tangent_with_residual=True, tangent_chunk=2))):
+        solver, contact, (u, w) = scene(comm, options=opts)
+        _smooth_field(u, 2e-4, 0.0)
+        _smooth_field(w, 1e-4, 1.0)
+        contact.commit()
+        _smooth_field(u, 1e-3, 0.7, lift=1.5e-3)
+        _smooth_field(w, 1e-4, 1.9)
+        dolfinx.fem.petsc.assign(solver.u, solver.x)
+        b = solver.b.duplicate()
+        solver._residual(solver.x, b)
+        n0 = contact.stats["evaluations"]
+        A = solver.assemble_jacobian()
+        out[name] = (b.array.copy(), A.getValuesCSR(), contact.stats["evaluations"] - n0,
+                     contact._eager_tangent())
+    b_e, (ip_e, j_e, v_e), n_e, eager_e = out["eager"]
+    assert eager_e and n_e == 0  # the Jacobian reused the records of the residual
+    for name in ("separate", "chunked"):
+        b, (ip, j, v), n, eager = out[name]
+        assert not eager and n == 1
+        assert np.array_equal(b, b_e)
+        assert np.array_equal(ip, ip_e) and np.array_equal(j, j_e)
+        np.testing.assert_allclose(v, v_e, rtol=1e-13, atol=1e-12 * np.abs(v_e).max())
+
+
+@pytest.mark.mpi
 def test_scene_summary_is_partition_independent(comm, scene_state):
     """The same scene on COMM_SELF (each rank alone) and on COMM_WORLD gives the same contact state."""
     solver, contact = scene_state

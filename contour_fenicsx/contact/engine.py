@@ -82,6 +82,14 @@ class ContactOptions:
             friction and blending-weight terms stay). The residual is
             unchanged; Newton converges linearly where the dropped term
             matters.
+        tangent_with_residual: Evaluate the tangent blocks together with
+            the residual when every candidate list fits in one chunk of
+            ``tangent_chunk`` slaves; the Jacobian at the same iterate then
+            reuses them instead of evaluating every pair again. Newton asks
+            for the Jacobian at every iterate but its last, so this saves one
+            evaluation of the kernels per iteration (the tangents of the last
+            iterate are computed for nothing). The records are the same
+            either way.
     """
 
     skin_mm: float | None = None
@@ -95,6 +103,7 @@ class ContactOptions:
     tangent_chunk: int = 4096
     exclusion_ramp_mm: float = 0.0
     geometric_tangent: bool = True
+    tangent_with_residual: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.exclusion_ramp_mm) and self.exclusion_ramp_mm >= 0):
@@ -389,7 +398,7 @@ class ContactContribution:
         if self._x_build is None or K.max_displacement2(self.x, self._x_build) > (0.5 * self.skin) ** 2:
             self._rebuild()
         if self.walls:  # the residual records are needed anyway; blends may need new pattern pairs
-            self._pattern_for_blends(self._records(False))
+            self._pattern_for_blends(self._records(self._eager_tangent()))
 
     def _rebuild(self) -> None:
         """New candidate lists from the current positions; grow the pattern if needed."""
@@ -501,6 +510,17 @@ class ContactContribution:
                                          self.laws[o.pair_type].smoothing_mm)
                 yield RecordSet(*r, o.pair_type)
 
+    def _eager_tangent(self) -> bool:
+        """Whether residual evaluations also compute the tangents (``options.tangent_with_residual``)."""
+        if not self.options.tangent_with_residual:
+            return False
+        size = self.options.tangent_chunk
+        lists = [self.cand_ww[:, 0]] if self.options.wire_wire and len(self.cand_ww) else []
+        lists += [c[:, 0] for c in self.cand_wall if len(c)]
+        if self.obstacles and len(self.owned_segs) > size:
+            return False
+        return all(1 + np.count_nonzero(sl[1:] != sl[:-1]) <= size for sl in lists)
+
     def _records(self, want_jac: bool = False) -> list[RecordSet]:
         """All record sets at the current iterate (cached; tangents only on request)."""
         if want_jac in self._cache:
@@ -518,7 +538,7 @@ class ContactContribution:
         """Add the contact forces to the residual (global indices, then assemble)."""
         from petsc4py import PETSc
 
-        recs = self._records(False)
+        recs = self._records(self._eager_tangent())
         t0 = time.perf_counter()
         for rs in recs:
             dofs = K.expand_dofs(rs.nodes, self.node_dofs).ravel()
@@ -531,8 +551,17 @@ class ContactContribution:
         """Add the contact tangent blocks (global indices; the solver assembles).
 
         Evaluated and inserted in chunks of ``options.tangent_chunk`` slaves,
-        so that the dense blocks never all sit in memory at once.
+        so that the dense blocks never all sit in memory at once; or, with
+        ``options.tangent_with_residual`` and one chunk, taken from the
+        records of this iterate's residual.
         """
+        if self._eager_tangent():
+            recs = self._records(True)
+            t0 = time.perf_counter()
+            for rs in recs:
+                insert_blocks(A, K.expand_dofs(rs.nodes, self.node_dofs), rs.J)
+            self.stats["time_assembly_s"] += time.perf_counter() - t0
+            return
         t_eval = t_ins = 0.0
         t0 = time.perf_counter()
         for rs in self._evaluate(True, self.options.tangent_chunk):
