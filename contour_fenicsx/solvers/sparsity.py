@@ -220,18 +220,16 @@ class NonzeroCopy:
             self._diag = indices == self._rows + A.getOwnershipRange()[0]
             self._source = (indptr.copy(), indices.copy())
             self._keep = None
-        a = np.abs(data)
-        row_max = np.zeros(n_rows)
-        if len(a):
-            filled = np.diff(indptr) > 0
-            row_max[filled] = np.maximum.reduceat(a, indptr[:-1][filled])
-        kept = (a > self.drop_tol * row_max[self._rows]) | self._diag
-        rebuild_here = self._keep is None or bool(np.any(kept & ~self._keep))
-        if self.comm.allreduce(rebuild_here, op=MPI.LOR):
+        from contour_fenicsx.solvers._sparsity_kernels import kept_entries
+
+        kept, rebuild_here = kept_entries(indptr, data, self._diag, self.drop_tol,
+                                          self._keep if self._keep is not None else np.zeros(0, dtype=bool))
+        if self.comm.allreduce(bool(rebuild_here), op=MPI.LOR):
             keep = kept if self._keep is None else (kept | self._keep)
             if np.count_nonzero(keep) > self.grow_limit * np.count_nonzero(kept):
                 keep = kept
             self._keep = keep
+            self._take = np.flatnonzero(keep)
             ptr = np.zeros(n_rows + 1, dtype=PETSc.IntType)
             ptr[1:] = np.cumsum(np.bincount(self._rows[keep], minlength=n_rows))
             self._ptr = ptr
@@ -242,7 +240,7 @@ class NonzeroCopy:
             self.P.assemble()
             self.rebuilds += 1
             return True
-        self.P.setValuesIJV(self._ptr, self._cols, data[self._keep], addv=PETSc.InsertMode.INSERT_VALUES,
+        self.P.setValuesIJV(self._ptr, self._cols, data[self._take], addv=PETSc.InsertMode.INSERT_VALUES,
                             rowmap=self._rowmap)
         self.P.assemble()
         return False

@@ -1,0 +1,33 @@
+"""Numba kernels of :class:`~contour_fenicsx.solvers.sparsity.NonzeroCopy` (arrays in, arrays out)."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True)
+def kept_entries(indptr, data, diag, drop_tol, keep):
+    """Entries to keep (the diagonal, and those above ``drop_tol`` times their row's largest magnitude).
+
+    Returns the mask and whether one of them lies outside ``keep`` (an empty
+    ``keep``: no pattern yet, so always True).
+    """
+    n_rows = len(indptr) - 1
+    kept = np.empty(len(data), dtype=np.bool_)
+    have = len(keep) == len(data)
+    outside = not have
+    for r in range(n_rows):
+        lo, hi = indptr[r], indptr[r + 1]
+        big = 0.0
+        for k in range(lo, hi):
+            a = abs(data[k])
+            if a > big:
+                big = a
+        lim = drop_tol * big
+        for k in range(lo, hi):
+            kk = diag[k] or abs(data[k]) > lim
+            kept[k] = kk
+            if kk and have and not keep[k]:
+                outside = True
+    return kept, outside
