@@ -45,6 +45,15 @@ def test_cli_help_and_version():
     assert r.returncode == 0 and "contour-fenicsx" in r.stdout
 
 
+def test_tools_contour_runs_the_command_line_on_n_ranks_and_refuses_a_bad_count():
+    tool = ROOT / "tools" / "contour"
+    r = subprocess.run([str(tool), "-n", "2", "--version"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert [ln for ln in r.stdout.splitlines() if ln.startswith("contour-fenicsx")] == [r.stdout.splitlines()[0]] * 2
+    r = subprocess.run([str(tool), "-n", "0", "--version"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "positive number of MPI ranks" in r.stderr and r.stdout == ""
+
+
 def test_cli_usage_error_is_one_line():
     r = _run("deploy", "--preset", "enormous", "--out", "x")
     assert r.returncode == 2
