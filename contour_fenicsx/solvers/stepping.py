@@ -138,7 +138,6 @@ class AdaptiveStepper:
         out: list[StepRecord] = []
         eps = 1e-12 * max(1.0, abs(t1))
         last_report: SolveReport | None = None
-        last_reason = ""
         while t < t1 - eps:
             if len(self.records) >= o.max_steps:
                 raise ConvergenceError(
@@ -170,7 +169,7 @@ class AdaptiveStepper:
                                      f"{report.summary()})")
                     break
                 self.model.restore(snap)
-                last_report, last_reason = report, reason
+                last_report = report
                 cuts += 1
                 new_dt = dt * o.shrink
                 self.log.info(f"{self.label}: t={t + dt:.6g} rejected ({reason}); dt {dt:.3g} -> {new_dt:.3g}")
