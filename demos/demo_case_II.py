@@ -1,0 +1,189 @@
+"""Deploying the Contour device in Case II, a terminal aneurysm on a basilar-tip-like bifurcation.
+
+A literate demo: read it top to bottom; each step is a function that the
+``main`` at the end calls in order. It builds the bundled Case II anatomy,
+explains its neck and the release height, sets up the deployment parameters
+from a preset, runs the staged deployment (crimp into the catheter, settle,
+approach, blooming, pole release) and prints the neck and seating metrics
+with what they mean.
+
+Run from the repository root, serially or on two MPI ranks::
+
+    .venv/bin/python demos/demo_case_II.py --fast
+    .venv/bin/mpiexec -n 2 .venv/bin/python demos/demo_case_II.py --fast
+    .venv/bin/python demos/demo_case_II.py
+
+``--fast`` (2 x 4 wires, the stages up to the approach) takes well under a
+minute; the last command is the whole ``quick`` deployment (2 x 12 wires),
+which has been timed on Case I only (13-15 minutes alone on a 2-core
+machine). Results go to ``--out`` (default ``runs/demo_case_II``).
+"""
+
+# %% [markdown]
+# # Case II: a terminal aneurysm
+#
+# A 3.2 mm parent artery ends in a junction from which two 2.6 mm daughter
+# branches leave sideways (a T, like the basilar tip and the posterior
+# cerebral arteries); the sac (a 7.4 mm sphere) sits on top, on the parent's
+# axis. This is the configuration intrasaccular devices such as the Contour
+# are made for: the catheter comes straight up the parent artery into the
+# sac, coaxial with it.
+#
+# The demo uses the package's public pieces: `contour_fenicsx.anatomy` for
+# the geometry, `contour_fenicsx.deploy.protocol` for the parameters and
+# `contour_fenicsx.cli.main` for the deployment (why that and not the
+# `Deployment` class is explained in `demos/_demo_support.py`,
+# `run_deployment`). The helpers shared by all demos (options, geometry
+# figures, the interpretation of the metrics) are in that file too.
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:  # the demos' shared helpers (demos/_demo_support.py) sit next to this file
+    sys.path.insert(0, str(HERE))
+
+import _demo_support as demo  # noqa: E402
+
+from contour_fenicsx.anatomy import Anatomy, get_anatomy, save_anatomy  # noqa: E402
+from contour_fenicsx.deploy.protocol import DeploymentParameters  # noqa: E402
+
+CASE = "II"
+
+# %% [markdown]
+# ## 1. The anatomy
+#
+# `get_anatomy("II")` generates the case with gmsh on rank 0 (or reads it
+# from the user cache) and broadcasts it. The `quick` preset meshes the
+# bundled walls with 0.7 mm edges instead of the 0.5 mm default (the wall
+# was half of every factorization of the coupled system), so the demo asks
+# for the preset's edge length: the same call the command line makes, the
+# same mesh the deployment will use. A copy goes to `OUT/anatomy/`
+# (`wall.vtp` opens in ParaView).
+
+
+def build_anatomy(params: DeploymentParameters, comm, folder: Path) -> Anatomy:
+    """Case II meshed at the preset's wall resolution, on every rank; saved to ``folder`` by rank 0."""
+    anatomy = get_anatomy(CASE, comm=comm, edge_length_mm=params.wall_edge_length_mm)
+    if comm.rank == 0:
+        save_anatomy(anatomy, folder)
+    comm.barrier()
+    return anatomy
+
+
+# %% [markdown]
+# ## 2. The neck plane, the rim and the release height
+#
+# Case II's neck plane lies 0.4 mm above the tops of the daughter branches,
+# so that it cuts the sac alone and no branch ostium: the daughters belong
+# to the vessel (tag 2), everything above the rim to the sac (tag 1). The
+# rim is the loop of mesh edges where the two tags meet; it lies in the
+# plane to round-off, and its length L gives the neck diameter L / pi and
+# the equivalent neck area L^2 / (4 pi) of the neck metrics.
+#
+# The catheter axis is the neck normal through the neck centre: here the
+# parent artery's own axis. Behind the neck it stays inside the lumen all
+# the way to the parent's open end, so unlike in the sidewall cases the
+# straight catheter of the model is a faithful one and no crimped wire lies
+# outside the lumen.
+#
+# The release height h is where the catheter tip stands when the sheath
+# starts to retract. The demo keeps the preset's h = 1 mm, low in a sac whose
+# dome is about 6.4 mm high (it measures the room along the catheter axis
+# and refuses release heights that leave less than 0.5 mm of it): the
+# distal end leaves the catheter just inside the neck and the braid opens
+# upward into the sac, while the pusher drives the hub to 0.3 mm below the
+# neck plane, which is still above the level of the daughter branches.
+#
+# The paper varies h and finds that it changes where the first strong wall
+# reactions arise, and so the path to the final seat, not just the final
+# picture; `--release-height` repeats such a study.
+
+
+def explain_neck(comm, geometry: dict) -> None:
+    """Print the neck, the catheter axis and the daughter branches of the terminal aneurysm."""
+    demo.describe_neck(comm, geometry)
+    g = geometry
+    side = [o for o in g["outlets"] if abs(o["normal_along_neck_normal"]) < 0.5]  # branches leaving sideways
+    if side:
+        top = max(o["center_height_mm"] + 0.5 * o["diameter_mm"] for o in side)
+        hub = g["hub_final_height_mm"]
+        branches = ", ".join(f"outlet {o['tag']}: {o['diameter_mm']:.2f} mm" for o in side)
+        demo.say(comm, f"daughter branches ({branches}) leave sideways, their tops "
+                       f"{-top:.2f} mm below the neck plane: the hub's final position ({abs(hub):g} mm "
+                       f"{'below' if hub < 0 else 'above'} the plane) is {hub - top:.2f} mm above them.",
+                 indent="  ")
+    if g["axis_exit_behind_mm"] is None:
+        inflow = min(g["outlets"], key=lambda o: o["normal_along_neck_normal"])  # the end the catheter comes from
+        demo.say(comm, f"terminal: the catheter axis runs inside the parent artery to its open end (outlet "
+                       f"{inflow['tag']}, {-inflow['center_height_mm']:.2f} mm below the neck plane); no part of "
+                       f"the crimped device crosses the wall.", indent="  ")
+
+
+# %% [markdown]
+# ## 3. The deployment parameters
+#
+# `DeploymentParameters` holds everything that defines a run; the presets
+# give the resolution (`quick`: 2 x 12 wires, 0.4 mm elements, a 0.021"
+# catheter; `standard`: 2 x 36; `full`: the real 2 x 72 in a 0.027"
+# catheter). The demo's options change a few fields (`--wires-per-layer`,
+# `--release-height`, `--friction`, `--set NAME=VALUE`); `--fast` is the
+# reduced braid of the test suite (2 x 4 wires, a shorter settling in the
+# catheter) stopped after the approach. The parameters that shape the result
+# most are printed with what they do: the wire count (neck coverage and
+# cost), the release height (above) and the friction case of the final
+# seating (the paper's p0 ... r: how strongly the wires hold on to the wall
+# once the hub is let go).
+
+# %% [markdown]
+# ## 4. The staged deployment
+#
+# Stage 0 drives the braid onto its crimped shape and lets it settle inside
+# the catheter; the crimped device is then placed on the neck axis with the
+# catheter tip 1 mm short of the release height. Stage 1 lets it settle
+# with the wall, stage 2 moves catheter and device to the release height,
+# stage 3 retracts the sheath while the pusher drives the hub (the braid
+# leaves the catheter and opens in the sac), then holds the hub still, and
+# stage 4 lets the hub go under the chosen friction and runs until the
+# device is at rest. `run_deployment` prints the equivalent command line and
+# checks that the run used exactly the parameters of step 3.
+
+# %% [markdown]
+# ## 5. The metrics
+#
+# `metrics.json` holds the paper's neck metrics on the deformed rim:
+# `eta_cov` (the fraction of the rim, by length, that a wire touches),
+# `g_max` (the longest uncovered arc of the rim), `A_contact_eq` (eta_cov
+# times the equivalent neck area), the wire-wall contact area `A_contact`,
+# the monitored pole `u_tip` (the hub's distance from where the pusher lets
+# it go: the remaining pusher travel before the release, how far the device
+# moves once free after it) and the equilibrium test of the seated device.
+# The demo prints them with a sentence on what they mean for the stage the
+# run stopped after, and writes them with the geometry of step 2 to
+# `OUT/demo_summary.json`.
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the Case II demo with the command-line options ``argv``; return the exit status."""
+    comm = demo.world()
+    args = demo.demo_parser(__doc__, default_out=f"runs/demo_case_{CASE}").parse_args(argv)
+    out = Path(args.out).absolute()
+    try:
+        params = demo.deployment_parameters(args)
+        anatomy = build_anatomy(params, comm, out / "anatomy")
+        geometry = demo.neck_geometry(anatomy, params)
+        explain_neck(comm, geometry)
+        demo.check_release_height(geometry)
+        demo.explain_parameters(comm, params)
+        metrics = demo.run_deployment(["--case", CASE], params, out=out, stop_after=demo.stop_after(args),
+                                      resume=args.resume, comm=comm)
+        demo.finish(comm, demo=f"case {CASE}", out=out, geometry=geometry, params=params, metrics=metrics, argv=argv)
+    except demo.DEMO_ERRORS as exc:
+        return demo.fail(comm, exc)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
