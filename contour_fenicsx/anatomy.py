@@ -39,6 +39,7 @@ from contour_fenicsx.meshes.surface_checks import (
     edge_topology,
     edge_triangle_pairs,
     orientation_components,
+    ray_crossings,
     triangle_areas,
     triangle_components,
     triangle_quality,
@@ -122,6 +123,15 @@ class Anatomy:
     def rim_points(self) -> np.ndarray | None:
         """The neck rim as an ordered closed polyline (n, 3), or ``None``."""
         return None if self.neck is None else self.points[self.neck.rim_vertices]
+
+    def axis_room_mm(self) -> float:
+        """Distance from the neck centre along the neck normal to the sac wall (mm): the room ahead of a
+        catheter that comes in on the neck axis. ``nan`` without a neck or when the axis misses the sac."""
+        if self.neck is None:
+            return float("nan")
+        hits = ray_crossings(self.points, self.triangles[self.cell_tags == tags.SAC], self.neck.center,
+                             self.neck.normal)
+        return float(hits[0]) if len(hits) else float("nan")
 
     def outlet_edges(self) -> tuple[np.ndarray, np.ndarray]:
         """Boundary edges (k, 2) of all outlets and their facet tags (k,)."""

@@ -47,6 +47,7 @@ from contour_fenicsx.deploy.run import parse_overrides
 from contour_fenicsx.errors import ContourError
 from contour_fenicsx.io import atomic_write_json, to_jsonable
 from contour_fenicsx.meshes.braid import BraidParameters
+from contour_fenicsx.meshes.surface_checks import ray_crossings
 
 #: What ``--fast`` means: the reduced braid of tests/test_deploy_run.py (2 x 4 wires, a shorter settling in the
 #: catheter) and only the stages up to the approach (crimp, settle, approach: the device is still in the
@@ -237,27 +238,6 @@ def explain_parameters(comm, params: DeploymentParameters) -> None:
 # ---------------------------------------------------------------------------
 
 
-def ray_hits(points: np.ndarray, triangles: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> np.ndarray:
-    """Sorted distances along the ray ``origin + s direction`` (``s > 0``, unit ``direction``) at which it
-    crosses the triangles (Moller-Trumbore), mm."""
-    d = np.asarray(direction, float)
-    d = d / np.linalg.norm(d)
-    v0, v1, v2 = (points[triangles[:, k]] for k in range(3))
-    e1, e2 = v1 - v0, v2 - v0
-    h = np.cross(d, e2)
-    det = np.einsum("ij,ij->i", e1, h)
-    ok = np.abs(det) > 1e-14
-    inv = np.zeros_like(det)
-    inv[ok] = 1.0 / det[ok]
-    s = np.asarray(origin, float) - v0
-    u = inv * np.einsum("ij,ij->i", s, h)
-    q = np.cross(s, e1)
-    v = inv * (q @ d)
-    t = inv * np.einsum("ij,ij->i", e2, q)
-    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-9)
-    return np.sort(t[hit])
-
-
 def neck_geometry(anatomy, params: DeploymentParameters) -> dict:
     """Figures of the neck, the sac and the catheter axis of ``anatomy`` (mm, mm^2, mm^3, degrees).
 
@@ -296,8 +276,8 @@ def neck_geometry(anatomy, params: DeploymentParameters) -> dict:
     _, vecs = np.linalg.eigh(in_plane.T @ in_plane)
     widths = sorted((float(np.ptp(in_plane @ vecs[:, k])) for k in (1, 2)), reverse=True)
     sac = anatomy.cell_tags == tags.SAC
-    ahead = ray_hits(anatomy.points, anatomy.triangles[sac], c, n)
-    behind = ray_hits(anatomy.points, anatomy.triangles[~sac], c, -n)
+    ahead = ray_crossings(anatomy.points, anatomy.triangles[sac], c, n)
+    behind = ray_crossings(anatomy.points, anatomy.triangles[~sac], c, -n)
     dome = np.asarray(neck.dome_point, float) - c
     dome_h = float(dome @ n)
     vol = float(s["sac_volume_mm3"])
@@ -565,4 +545,4 @@ def world() -> MPI.Comm:
 
 __all__ = ["DEMO_ERRORS", "DemoError", "check_release_height", "demo_parser", "deploy_options", "deployment_parameters",
            "describe_neck", "explain_parameters", "fail", "finish", "heading", "interpret", "neck_geometry",
-           "ray_hits", "run_deployment", "say", "stop_after", "world"]
+           "run_deployment", "say", "stop_after", "world"]

@@ -249,3 +249,31 @@ def triangle_components(triangles: np.ndarray, *, cut_edges: np.ndarray | None =
         t0, t1 = t0[keep], t1[keep]
     g = coo_matrix((np.ones(len(t0)), (t0, t1)), shape=(len(tri), len(tri)))
     return connected_components(g, directed=False)[1]
+
+
+def ray_crossings(points: np.ndarray, triangles: np.ndarray, origin, direction) -> np.ndarray:
+    """Sorted distances ``s > 0`` at which the ray ``origin + s d`` (``d`` the unit ``direction``) crosses the
+    triangles (Moller-Trumbore; a crossing exactly on a shared edge may be counted by both triangles)."""
+    d = np.asarray(direction, float)
+    nd = float(np.linalg.norm(d))
+    if not (np.isfinite(nd) and nd > 0):
+        raise InputError(f"ray_crossings: the direction must be a nonzero vector, got {direction!r}")
+    d = d / nd
+    tri = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+    if len(tri) == 0:
+        return np.zeros(0)
+    v0, v1, v2 = (np.asarray(points, float)[tri[:, k]] for k in range(3))
+    e1, e2 = v1 - v0, v2 - v0
+    h = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, h)
+    scale = np.einsum("ij,ij->i", e1, e1) * np.einsum("ij,ij->i", e2, e2)
+    ok = np.abs(det) > 1e-12 * np.sqrt(scale)  # not parallel to the triangle
+    inv = np.zeros_like(det)
+    inv[ok] = 1.0 / det[ok]
+    s = np.asarray(origin, float) - v0
+    u = inv * np.einsum("ij,ij->i", s, h)
+    q = np.cross(s, e1)
+    v = inv * (q @ d)
+    t = inv * np.einsum("ij,ij->i", e2, q)
+    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
+    return np.sort(t[hit])

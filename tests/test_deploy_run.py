@@ -492,6 +492,14 @@ def test_a_release_height_outside_the_sac_is_refused_and_a_misfit_device_warned_
         with pytest.raises(InputError, match="outside the sac"):
             Deployment(preset("quick", wires_per_layer=4, release_height_mm=h), sphere, comm=comm)
     assert Deployment(preset("quick", wires_per_layer=4), sphere, comm=comm).size_warning is None
+    # the bound is the wall ahead on the catheter's axis when that is nearer than the dome: Case III's dome
+    # (its bleb side) is 7.3 mm high, but the axis meets the sac wall 6.0 mm from the neck centre
+    from contour_fenicsx.anatomy import get_anatomy
+
+    case3 = get_anatomy("III", comm=comm)
+    assert 5.9 < case3.axis_room_mm() < 6.2
+    with pytest.raises(InputError, match="the wall is 6.0[0-9] mm ahead on the axis"):
+        Deployment(preset("quick", wires_per_layer=4, release_height_mm=6.0), case3, comm=comm)
     small = generate_sphere_on_tube(tube_radius_mm=0.6, tube_length_mm=3.0, sphere_radius_mm=1.4, edge_length_mm=0.4)
     dep = Deployment(preset("quick", wires_per_layer=4, release_height_mm=0.5), small, comm=comm)
     assert dep.size_warning is not None and "too large" in dep.size_warning and "7 mm" in dep.size_warning

@@ -70,3 +70,18 @@ def test_degenerate_triangle_is_reported():
     t = np.vstack([t, [[0, 0, 1]]])
     with pytest.raises(InputError, match="degenerate"):
         check_surface(p, t, require_consistent_orientation=False)
+
+
+def test_ray_crossings_of_a_closed_surface():
+    from contour_fenicsx.meshes.surface_checks import ray_crossings
+
+    # an octahedron with vertices at distance 1: a ray from the centre crosses it once, at the face's
+    # distance along that direction; from outside, a ray through it crosses twice
+    pts = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+    tri = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
+    d = np.array([1.0, 1.0, 1.0])
+    np.testing.assert_allclose(ray_crossings(pts, tri, [0, 0, 0], d), [1 / np.sqrt(3)])
+    np.testing.assert_allclose(ray_crossings(pts, tri, [0.1, 0.1, -3], [0, 0, 2]), [2.2, 3.8])
+    assert len(ray_crossings(pts, tri, [0, 0, 3], [0, 0, 1])) == 0  # pointing away
+    with pytest.raises(InputError, match="nonzero"):
+        ray_crossings(pts, tri, [0, 0, 0], [0, 0, 0])

@@ -212,12 +212,18 @@ class Deployment:
         """Refuse a release height outside the sac; warn when the device is far too large or small for it."""
         neck = self.anatomy.neck
         n = np.asarray(neck.normal, float)
-        depth = float((np.asarray(neck.dome_point, float) - np.asarray(neck.center, float)) @ n)
+        dome = float((np.asarray(neck.dome_point, float) - np.asarray(neck.center, float)) @ n)
+        room = self.anatomy.axis_room_mm()  # the sac wall ahead of the catheter, on its axis
+        if not np.isfinite(room):
+            raise InputError("the neck axis (the catheter's path, along the neck normal from the neck centre) does not "
+                             "reach the sac wall: check the neck plane and normal of this anatomy")
+        depth = min(dome, room)
         h = self.p.release_height_mm
         if not (0.0 <= h < depth - 0.5):
             raise InputError(f"release height {h:g} mm is outside the sac: it must lie between the neck plane (0) and "
-                             f"0.5 mm below the dome ({depth - 0.5:.2f} mm along the neck normal); change "
-                             f"--release-height")
+                             f"0.5 mm short of the sac wall ahead of the catheter ({depth - 0.5:.2f} mm along the neck "
+                             f"normal; the wall is {room:.2f} mm ahead on the axis, the dome {dome:.2f} mm high); "
+                             f"change --release-height")
         vol = self.anatomy.summary().get("sac_volume_mm3") or 0.0
         d_eq = (6.0 * vol / math.pi) ** (1.0 / 3.0) if vol > 0 else float("nan")
         D = self.braid_params.device_diameter_mm
