@@ -14,6 +14,7 @@ status 75).
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import json
 import logging
@@ -76,7 +77,9 @@ def parameters_from_args(args):
                  ("release_height_mm", args.release_height)):
         if v is not None:
             over[k] = v
-    return preset(args.preset, **over)
+    params = preset(args.preset, **over)  # (preset() passes over None values: options not given)
+    unset = {k: None for k, v in over.items() if v is None}  # --set NAME=none: back to the default of None
+    return dataclasses.replace(params, **unset) if unset else params
 
 
 def _prepare_checkpoints(folder: Path, params, *, resume: bool, comm) -> None:
