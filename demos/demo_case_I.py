@@ -17,7 +17,7 @@ Run from the repository root, serially or on two MPI ranks::
 ``--fast`` (2 x 4 wires, the stages up to the approach) takes well under a
 minute; the third command deploys the same reduced braid to the end (3-4
 minutes on one rank; tests/test_demos.py runs it as a slow test), the last
-one is the whole ``quick`` deployment (2 x 12 wires), 13-15 minutes alone on
+one is the whole ``quick`` deployment (2 x 12 wires), 11 minutes alone on
 a 2-core machine. Results go to ``--out`` (default ``runs/demo_case_I``).
 """
 

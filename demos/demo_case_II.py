@@ -15,7 +15,7 @@ Run from the repository root, serially or on two MPI ranks::
 
 ``--fast`` (2 x 4 wires, the stages up to the approach) takes well under a
 minute; the last command is the whole ``quick`` deployment (2 x 12 wires),
-which has been timed on Case I only (13-15 minutes alone on a 2-core
+which has been timed on Case I only (11 minutes alone on a 2-core
 machine). Results go to ``--out`` (default ``runs/demo_case_II``).
 """
 
