@@ -253,7 +253,7 @@ def triangle_components(triangles: np.ndarray, *, cut_edges: np.ndarray | None =
 
 def ray_crossings(points: np.ndarray, triangles: np.ndarray, origin, direction) -> np.ndarray:
     """Sorted distances ``s > 0`` at which the ray ``origin + s d`` (``d`` the unit ``direction``) crosses the
-    triangles (Moller-Trumbore; a crossing exactly on a shared edge may be counted by both triangles)."""
+    triangles (Moller-Trumbore; a crossing on or next to a shared edge is counted by both triangles)."""
     d = np.asarray(direction, float)
     nd = float(np.linalg.norm(d))
     if not (np.isfinite(nd) and nd > 0):
@@ -275,5 +275,6 @@ def ray_crossings(points: np.ndarray, triangles: np.ndarray, origin, direction) 
     q = np.cross(s, e1)
     v = inv * (q @ d)
     t = inv * np.einsum("ij,ij->i", e2, q)
-    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
+    tol = 1e-10  # a ray through an edge or a vertex is not lost between its triangles to round-off
+    hit = ok & (u >= -tol) & (v >= -tol) & (u + v <= 1 + tol) & (t > 0)
     return np.sort(t[hit])

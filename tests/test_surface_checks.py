@@ -83,5 +83,9 @@ def test_ray_crossings_of_a_closed_surface():
     np.testing.assert_allclose(ray_crossings(pts, tri, [0, 0, 0], d), [1 / np.sqrt(3)])
     np.testing.assert_allclose(ray_crossings(pts, tri, [0.1, 0.1, -3], [0, 0, 2]), [2.2, 3.8])
     assert len(ray_crossings(pts, tri, [0, 0, 3], [0, 0, 1])) == 0  # pointing away
+    # through a vertex (the apex) and along an edge's interior: found, possibly once per triangle
+    np.testing.assert_allclose(np.unique(ray_crossings(pts, tri, [0, 0, 0], [0, 0, 1])), [1.0])
+    np.testing.assert_allclose(np.unique(ray_crossings(pts, tri, [0, 0, 0], [1, 1, 0]).round(12)),
+                               [1 / np.sqrt(2)])
     with pytest.raises(InputError, match="nonzero"):
         ray_crossings(pts, tri, [0, 0, 0], [0, 0, 0])
