@@ -117,6 +117,10 @@ def test_the_stages_up_to_the_approach_write_their_outputs_and_checkpoints(stage
     assert x["max_height_above_neck_mm"] < 1.0
     assert m["A_contact_final_mm2"] == 0.0
     assert m["max_penetration_mm"] < 0.5 * 0.015
+    # the crimped wires (within the 0.27 mm catheter lumen, on the neck axis) are about 1.0 mm from the rim
+    # of the 1.5 mm tube all round: no rim contact, and the gap says how far
+    g = m["rim_gap_mm"]
+    assert m["rim_covered_points"] == 0 and 0.9 < g["min"] <= g["median"] <= g["max"] < 1.2
     # the pusher is about the crimped length behind the neck; u_tip is the remaining pusher travel
     assert 9.0 < m["u_tip_final_mm"] < 13.0
     assert "deploy approach done" in (out / "deploy.log").read_text()

@@ -5,6 +5,9 @@ mid-surface) counts as covered when a wire centreline segment of the device
 passes within ``r_wire + t_wall / 2 + RIM_TOLERANCE_WIRE_RADII r_wire`` of it,
 i.e. the wire surface touches the wall surface up to one wire diameter of
 clearance (:func:`contour_fenicsx.metrics.rim_contact_indicator`).
+``rim_gap_mm`` gives that wire-wall gap over the rim points (smallest,
+median, largest), so that a rim the device does not touch says how far off
+the wires are.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ import numpy as np
 import dolfinx
 from mpi4py import MPI
 
-from contour_fenicsx.metrics import neck_coverage, rim_contact_indicator
+from contour_fenicsx.metrics import distance_to_segments, neck_coverage, rim_contact_indicator
 
 #: Clearance, in wire radii, still counted as rim contact (see the module docstring).
 RIM_TOLERANCE_WIRE_RADII = 2.0
@@ -92,6 +95,8 @@ def deployment_metrics(dep) -> dict:
     covered = rim_contact_indicator(rim, a, b, wire_radius_mm=dep.r_wire, wall_thickness_mm=wall.parameters.thickness_mm,
                                     tolerance_mm=RIM_TOLERANCE_WIRE_RADII * dep.r_wire)
     cov = neck_coverage(rim, covered)
+    # how far the wires are from the rim: the wire-wall gap at each rim point (negative: pressed into the wall)
+    gap = distance_to_segments(rim, a, b) - dep.r_wire - 0.5 * wall.parameters.thickness_mm
     last = dep.history[-1] if dep.history else {}
     residual = system.equilibrium_residual()
     hub = system.hub_position()
@@ -126,6 +131,7 @@ def deployment_metrics(dep) -> dict:
         "device_extent": device_extent(dep),
         "rim_points": int(len(rim)),
         "rim_covered_points": int(np.count_nonzero(covered)),
+        "rim_gap_mm": {"min": float(gap.min()), "median": float(np.median(gap)), "max": float(gap.max())},
         "rim_contact_tolerance_mm": RIM_TOLERANCE_WIRE_RADII * dep.r_wire,
         "active_pairs_final": {k: int(v["active_points"]) for k, v in st["pairs"].items()},
         "size_warning": dep.size_warning,
