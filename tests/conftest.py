@@ -3,6 +3,7 @@ run by ``tools/test`` under ``mpiexec -n 2``."""
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 import tempfile
 from pathlib import Path
@@ -28,6 +29,35 @@ def shared_tmp(comm):
     comm.barrier()
     if comm.rank == 0:
         shutil.rmtree(path, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def _serial_section(comm):
+    """Run the body on each rank alone (``MPI.COMM_SELF`` objects) with the garbage collector off.
+
+    Objects of the parallel part before it are collected first, together on every rank: the collector
+    must not destroy a COMM_WORLD object (a dolfinx mesh, a PETSc solver) on one rank while the other
+    runs serial code (a two-rank run of the suite died with a segmentation fault in the serial half of
+    test_plate_bending_case_serial_and_parallel_agree).
+    """
+    import gc
+
+    gc.collect()
+    comm.barrier()
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+        comm.barrier()
+
+
+@pytest.fixture
+def serial_section():
+    """``with serial_section(comm): ...`` (see :func:`_serial_section`)."""
+    return _serial_section
 
 
 @pytest.fixture(autouse=True, scope="module")

@@ -123,14 +123,16 @@ def test_bend45_without_reference_reports_position(comm):
     assert 48.0 < r["computed"]["tip_position"][2] < 49.0
 
 
-def test_serial_and_parallel_agree(comm):
+def test_serial_and_parallel_agree(comm, serial_section):
     """Under ``mpirun -n 2`` COMM_WORLD splits the wire; COMM_SELF solves it whole on each rank."""
     a = V.cantilever_tip_load(comm=comm, load_parameter=3.0, elements=12)
-    b = V.cantilever_tip_load(comm=MPI.COMM_SELF, load_parameter=3.0, elements=12)
+    with serial_section(comm):
+        b = V.cantilever_tip_load(comm=MPI.COMM_SELF, load_parameter=3.0, elements=12)
     for k in ("u_over_L", "w_over_L", "tip_rotation"):
         assert math.isclose(a["computed"][k], b["computed"][k], rel_tol=1e-10, abs_tol=1e-13)
     a = V.bend45(comm=comm, load=300.0, elements=8)
-    b = V.bend45(comm=MPI.COMM_SELF, load=300.0, elements=8)
+    with serial_section(comm):
+        b = V.bend45(comm=MPI.COMM_SELF, load=300.0, elements=8)
     assert np.allclose(a["computed"]["tip_position"], b["computed"]["tip_position"], rtol=1e-10, atol=1e-10)
 
 

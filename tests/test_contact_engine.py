@@ -225,6 +225,8 @@ def test_tangents_evaluated_with_the_residual_give_the_same_system_with_one_eval
         A = solver.assemble_jacobian()
         out[name] = (b.array.copy(), A.getValuesCSR(), contact.stats["evaluations"] - n0,
                      contact._eager_tangent())
+        b.destroy()
+        solver.destroy()  # collectively, now (not by the garbage collector at some point of a later test)
     b_e, (ip_e, j_e, v_e), n_e, eager_e = out["eager"]
     assert eager_e and n_e == 0  # the Jacobian reused the records of the residual
     for name in ("separate", "chunked"):

@@ -22,11 +22,12 @@ def test_capstan_tension_ratio(comm, mu, wrap):
 
 
 @pytest.mark.mpi
-def test_capstan_is_the_same_serially_and_in_parallel(comm):
+def test_capstan_is_the_same_serially_and_in_parallel(comm, serial_section):
     """The case run on all ranks equals the case run on each rank alone."""
     kw = dict(mu=0.3, wrap_angle=120.0, elements_per_radian=10, steps=3)
     par = run_capstan(comm=comm, **kw)
-    ser = run_capstan(comm=MPI.COMM_SELF, **kw)
+    with serial_section(comm):
+        ser = run_capstan(comm=MPI.COMM_SELF, **kw)
     assert par["computed"]["newton_iterations"] == ser["computed"]["newton_iterations"]
     assert abs(par["computed"]["tension_ratio"] - ser["computed"]["tension_ratio"]) < 1e-10
 

@@ -99,22 +99,24 @@ def test_plate_converges_at_second_order(comm):
 
 
 @pytest.mark.mpi
-def test_plate_bending_case_serial_and_parallel_agree(comm):
+def test_plate_bending_case_serial_and_parallel_agree(comm, serial_section):
     r = v.run_plate(comm=comm, edge_length=1.25, **TABLE)
     assert r["passed"], r
     if comm.size > 1:
-        s = v.run_plate(comm=MPI.COMM_SELF, edge_length=1.25, **TABLE)
+        with serial_section(comm):
+            s = v.run_plate(comm=MPI.COMM_SELF, edge_length=1.25, **TABLE)
         assert r["computed"]["center_deflection_mm"] == pytest.approx(s["computed"]["center_deflection_mm"],
                                                                       rel=1e-8)
 
 
 @pytest.mark.mpi
-def test_balloon_serial_and_parallel_agree(comm):
+def test_balloon_serial_and_parallel_agree(comm, serial_section):
     kw = dict(stretch=1.3, subdivisions=2, step=0.15, **TABLE)
     r = v.run_balloon(comm=comm, **kw)
     assert r["passed"], r
     if comm.size > 1:
-        s = v.run_balloon(comm=MPI.COMM_SELF, **kw)
+        with serial_section(comm):
+            s = v.run_balloon(comm=MPI.COMM_SELF, **kw)
         assert r["computed"]["pressure_MPa"] == pytest.approx(s["computed"]["pressure_MPa"], rel=1e-9)
 
 
