@@ -37,8 +37,9 @@ def _serial_section(comm):
 
     Objects of the parallel part before it are collected first, together on every rank: the collector
     must not destroy a COMM_WORLD object (a dolfinx mesh, a PETSc solver) on one rank while the other
-    runs serial code (a two-rank run of the suite died with a segmentation fault in the serial half of
-    test_plate_bending_case_serial_and_parallel_agree).
+    runs serial code. (A two-rank run of the suite died with a segmentation fault in
+    test_plate_bending_case_serial_and_parallel_agree after another test had left COMM_WORLD solvers to
+    the collector; tests should destroy such objects themselves, this guards the serial halves.)
     """
     import gc
 
