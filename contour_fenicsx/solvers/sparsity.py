@@ -18,6 +18,8 @@ import numpy as np
 import dolfinx.fem.petsc
 from petsc4py import PETSc
 
+from contour_fenicsx.solvers._sparsity_kernels import kept_entries
+
 
 def sorted_unique(a: np.ndarray) -> np.ndarray:
     """Sorted unique values (``np.unique`` hashes int64 in numpy 2.5, ~15x slower than sorting)."""
@@ -220,8 +222,6 @@ class NonzeroCopy:
             self._diag = indices == self._rows + A.getOwnershipRange()[0]
             self._source = (indptr.copy(), indices.copy())
             self._keep = None
-        from contour_fenicsx.solvers._sparsity_kernels import kept_entries
-
         kept, rebuild_here = kept_entries(indptr, data, self._diag, self.drop_tol,
                                           self._keep if self._keep is not None else np.zeros(0, dtype=bool))
         if self.comm.allreduce(bool(rebuild_here), op=MPI.LOR):
