@@ -13,19 +13,27 @@ the device is in contact at rim point ``i``:
 * equivalent areas (eq. 18): ``A_neck_eq = L_neck^2 / (4 pi)`` and
   ``A_contact_eq = eta_cov A_neck_eq``.
 
-Contact criterion (:func:`rim_contact_indicator`): a rim point lies on the
-wall's mid-surface, so the device is in contact there when the surface of some
-wire comes within the contact tolerance of the wall's surface, i.e. when the
-distance from the rim point to the nearest wire centerline is at most
-``r_wire + t_wall / 2 + tolerance``. This is the same gap convention as the
-wire-wall contact pairs (gap = distance to the mid-surface - r_wire - t/2), so
-a rim point counts as covered exactly when a wire-wall gap at most
-``tolerance`` exists there.
+Contact criterion (:func:`rim_contact_indicator`): a rim point is a vertex of
+the wall mesh, so the device is in contact there when the rim *vertex* is in
+contact, i.e. when the surface of some wire comes within the contact tolerance
+of the wall's surface on the triangles that share the vertex (its patch). That
+is when the wall's finite element model gives the vertex a contact force: the
+force of a wire-wall contact point on a triangle is shared by the triangle's
+three vertices. The gap convention is the contact pairs' (gap = distance to
+the wall's mid-surface - r_wire - t/2).
+
+Without the patches the criterion falls back to the rim point itself (the
+wire must come within the tolerance of the rim point): a stricter test that a
+braid can fail everywhere while it presses on the wall all around the rim,
+because a rim point usually lies in a pore of the braid, a fraction of a
+millimetre beside the nearest wire (docs/deploy.md gives both on the Case I
+seats).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -125,6 +133,119 @@ def distance_to_segments(points: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarra
     return out
 
 
+def point_triangle_distance(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Distance from ``points[k]`` (m, 3) to the triangle ``triangles[k]`` (m, 3, 3), for each k.
+
+    The point's projection on the triangle's plane when it falls inside the
+    triangle, else the nearest of the three edges. A degenerate triangle
+    (zero area) is measured by its edges.
+    """
+    p = np.asarray(points, dtype=float)
+    t = np.asarray(triangles, dtype=float)
+    a, b, c = t[:, 0], t[:, 1], t[:, 2]
+    n = np.cross(b - a, c - a)
+    nn = np.einsum("ij,ij->i", n, n)
+    ok = nn > 0
+    safe = np.where(ok, nn, 1.0)
+    h = np.einsum("ij,ij->i", p - a, n) / safe
+    q = p - h[:, None] * n  # projection on the plane
+    # barycentric signs: q is inside when it lies on the inner side of every edge
+    inside = ok.copy()
+    for u, v in ((a, b), (b, c), (c, a)):
+        inside &= np.einsum("ij,ij->i", np.cross(v - u, q - u), n) >= 0.0
+    d_plane = np.abs(h) * np.sqrt(safe)
+    d_edge = np.minimum(np.minimum(_point_segment_distance(p, a, b), _point_segment_distance(p, b, c)),
+                        _point_segment_distance(p, c, a))
+    return np.where(inside, d_plane, d_edge)
+
+
+def rim_patches(triangles: np.ndarray, rim_vertices: np.ndarray) -> list[np.ndarray]:
+    """For each rim vertex, the indices of the wall triangles that share it (its patch).
+
+    Args:
+        triangles: (m, 3) vertex indices of the wall's triangles.
+        rim_vertices: (n,) vertex indices of the rim, in rim order.
+    """
+    tri = np.asarray(triangles, dtype=np.int64)
+    rv = np.asarray(rim_vertices, dtype=np.int64)
+    if tri.ndim != 2 or tri.shape[1] != 3:
+        raise InputError(f"triangles must have shape (m, 3), got {tri.shape}")
+    flat = tri.ravel()
+    order = np.argsort(flat, kind="stable")
+    lo = np.searchsorted(flat[order], rv, side="left")
+    hi = np.searchsorted(flat[order], rv, side="right")
+    out = [np.unique(order[i:j] // 3) for i, j in zip(lo, hi)]
+    missing = [int(v) for v, o in zip(rv, out) if len(o) == 0]
+    if missing:
+        raise InputError(f"rim vertices {missing[:5]} belong to no wall triangle")
+    return out
+
+
+def rim_gaps(
+    rim_points: np.ndarray,
+    seg_a: np.ndarray,
+    seg_b: np.ndarray,
+    *,
+    wire_radius_mm: float,
+    wall_thickness_mm: float,
+    patches: Sequence[np.ndarray] | None = None,
+    sample_spacing_mm: float | None = None,
+) -> np.ndarray:
+    """The wire-wall gap at each rim point (mm; negative: pressed into the wall).
+
+    Args:
+        rim_points: (n, 3) rim on the wall mid-surface (deformed), mm.
+        seg_a, seg_b: End points of the device's wire segments (deformed), mm.
+        wire_radius_mm: Wire radius.
+        wall_thickness_mm: Wall thickness (the rim is on the mid-surface).
+        patches: Per rim point, the (k, 3, 3) corner coordinates of the wall
+            triangles around it (:func:`rim_patches`): the gap is then the
+            wires' gap to that patch. Without them, the gap to the rim point.
+        sample_spacing_mm: With patches, the wire segments are measured at
+            points this far apart at most, so a gap is overestimated by at
+            most half of it (default a quarter of the wire radius).
+    """
+    for name, v in (("wire_radius_mm", wire_radius_mm), ("wall_thickness_mm", wall_thickness_mm)):
+        if not (math.isfinite(v) and v > 0):
+            raise InputError(f"{name} must be positive, got {v}")
+    offset = wire_radius_mm + 0.5 * wall_thickness_mm
+    pts = np.asarray(rim_points, dtype=float)
+    d_point = distance_to_segments(pts, seg_a, seg_b)
+    if patches is None:
+        return d_point - offset
+    if len(patches) != len(pts):
+        raise InputError(f"patches must have one entry per rim point ({len(pts)}), got {len(patches)}")
+    h = 0.25 * wire_radius_mm if sample_spacing_mm is None else float(sample_spacing_mm)
+    if not (math.isfinite(h) and h > 0):
+        raise InputError(f"sample_spacing_mm must be positive, got {sample_spacing_mm}")
+    from scipy.spatial import cKDTree
+
+    a = np.asarray(seg_a, dtype=float)
+    b = np.asarray(seg_b, dtype=float)
+    if len(a) == 0:
+        return d_point - offset
+    mid = 0.5 * (a + b)
+    hmax = float(0.5 * np.linalg.norm(b - a, axis=1).max())
+    tree = cKDTree(mid)
+    out = np.empty(len(pts))
+    for i, (x, tri) in enumerate(zip(pts, patches)):
+        tri = np.asarray(tri, dtype=float).reshape(-1, 3, 3)
+        R = float(np.linalg.norm(tri - x, axis=2).max())
+        # a segment farther than d_point + R from the rim point cannot come closer to its patch than the
+        # nearest segment does (the rim point is a corner of the patch)
+        cand = np.asarray(tree.query_ball_point(x, d_point[i] + R + hmax), dtype=np.int64)
+        L = np.linalg.norm(b[cand] - a[cand], axis=1)
+        k = np.maximum(1, np.ceil(L / h).astype(np.int64))
+        seg = np.repeat(np.arange(len(cand)), k + 1)
+        s = np.concatenate([np.linspace(0.0, 1.0, kk + 1) for kk in k])
+        q = a[cand][seg] + s[:, None] * (b[cand] - a[cand])[seg]
+        d = np.full(len(q), np.inf)
+        for T in tri:
+            d = np.minimum(d, point_triangle_distance(q, np.broadcast_to(T, (len(q), 3, 3))))
+        out[i] = min(float(d.min()), d_point[i])
+    return out - offset
+
+
 def rim_contact_indicator(
     rim_points: np.ndarray,
     seg_a: np.ndarray,
@@ -133,20 +254,16 @@ def rim_contact_indicator(
     wire_radius_mm: float,
     wall_thickness_mm: float,
     tolerance_mm: float,
+    patches: Sequence[np.ndarray] | None = None,
 ) -> np.ndarray:
-    """Which rim points the device touches (see the module docstring).
+    """Which rim points the device touches (see the module docstring): ``rim_gaps(...) <= tolerance_mm``.
 
-    Args:
-        rim_points: (n, 3) rim on the wall mid-surface (deformed), mm.
-        seg_a, seg_b: End points of the device's wire segments (deformed), mm.
-        wire_radius_mm: Wire radius.
-        wall_thickness_mm: Wall thickness (the rim is on the mid-surface).
-        tolerance_mm: Largest wire-wall gap still counted as contact.
+    The arguments are those of :func:`rim_gaps` (with ``patches``, the vertex
+    criterion; without, the stricter point criterion), and ``tolerance_mm``,
+    the largest wire-wall gap still counted as contact (mm).
     """
-    for name, v in (("wire_radius_mm", wire_radius_mm), ("wall_thickness_mm", wall_thickness_mm)):
-        if not (math.isfinite(v) and v > 0):
-            raise InputError(f"{name} must be positive, got {v}")
     if not (math.isfinite(tolerance_mm) and tolerance_mm >= 0):
         raise InputError(f"tolerance_mm must be >= 0, got {tolerance_mm}")
-    d = distance_to_segments(rim_points, seg_a, seg_b)
-    return d <= wire_radius_mm + 0.5 * wall_thickness_mm + tolerance_mm
+    g = rim_gaps(rim_points, seg_a, seg_b, wire_radius_mm=wire_radius_mm, wall_thickness_mm=wall_thickness_mm,
+                 patches=patches)
+    return g <= tolerance_mm

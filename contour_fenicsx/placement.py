@@ -275,7 +275,7 @@ def placement_report(
         rim_tolerance_mm: Gap still counted as contact on the rim.
     """
     from contour_fenicsx.meshes.braid_diagnostics import braid_diagnostics
-    from contour_fenicsx.metrics import neck_coverage, rim_contact_indicator
+    from contour_fenicsx.metrics import neck_coverage, rim_contact_indicator, rim_patches
 
     geo = placement.geometry
     r = 0.5 * geo.params.wire_diameter_mm
@@ -297,8 +297,11 @@ def placement_report(
     }
     if anatomy.neck is not None:
         c = geo.cells
+        tri = np.asarray(anatomy.triangles)
+        patches = [anatomy.points[tri[t]] for t in rim_patches(tri, anatomy.neck.rim_vertices)]
         chi = rim_contact_indicator(anatomy.rim_points, geo.x[c[:, 0]], geo.x[c[:, 1]], wire_radius_mm=r,
-                                    wall_thickness_mm=wall_thickness_mm, tolerance_mm=rim_tolerance_mm)
+                                    wall_thickness_mm=wall_thickness_mm, tolerance_mm=rim_tolerance_mm,
+                                    patches=patches)
         m = neck_coverage(anatomy.rim_points, chi)
         out.update({"eta_cov": m["eta_cov"], "g_max_mm": m["g_max"], "A_neck_eq_mm2": m["A_neck_eq"],
                     "A_contact_eq_mm2": m["A_contact_eq"], "rim_tolerance_mm": rim_tolerance_mm})

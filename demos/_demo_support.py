@@ -473,10 +473,10 @@ def interpret(m: dict, g: dict, params: DeploymentParameters) -> list[str]:
     else:
         covered = m["rim_covered_points"]
         if m["eta_cov"] > 0:
-            lines.append(f"eta_cov = {m['eta_cov']:.2f}: a wire lies on {100 * m['eta_cov']:.0f} % of the neck rim "
-                         f"by length ({covered} of {m['rim_points']} rim points within "
-                         f"{m['rim_contact_tolerance_mm']:g} mm of contact); the largest uncovered arc is "
-                         f"g_max = {m['g_max_mm']:.2f} mm of the {g['rim_length_mm']:.2f} mm rim.")
+            lines.append(f"eta_cov = {m['eta_cov']:.2f}: the device is in contact with {100 * m['eta_cov']:.0f} % of "
+                         f"the neck rim by length ({covered} of {m['rim_points']} rim vertices have a wire within "
+                         f"{m['rim_contact_tolerance_mm']:g} mm of the wall around them); the largest uncovered arc "
+                         f"is g_max = {m['g_max_mm']:.2f} mm of the {g['rim_length_mm']:.2f} mm rim.")
         else:
             lines.append(f"eta_cov = 0: no wire reaches the neck rim (g_max = {m['g_max_mm']:.2f} mm, the whole "
                          f"rim): the braid bears on the sac wall above the neck and its proximal ends converge on "

@@ -154,7 +154,8 @@ def explain_neck(comm, geometry: dict) -> None:
 # ## 5. The metrics
 #
 # `metrics.json` holds the paper's neck metrics on the deformed rim:
-# `eta_cov` (the fraction of the rim, by length, that a wire touches),
+# `eta_cov` (the fraction of the rim, by length, in contact with the device:
+# a wire within one wire diameter of the wall next to the rim vertex),
 # `g_max` (the longest uncovered arc of the rim), `A_contact_eq` (eta_cov
 # times the equivalent neck area), the wire-wall contact area `A_contact`,
 # the monitored pole `u_tip` (the hub's distance from where the pusher lets

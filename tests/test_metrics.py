@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 
 from contour_fenicsx.errors import InputError
-from contour_fenicsx.metrics import distance_to_segments, neck_coverage, rim_contact_indicator
+from contour_fenicsx.metrics import (
+    distance_to_segments,
+    neck_coverage,
+    point_triangle_distance,
+    rim_contact_indicator,
+    rim_gaps,
+    rim_patches,
+)
 
 
 def _circle(n, a=2.0):
@@ -73,3 +80,95 @@ def test_rim_contact_indicator_uses_the_gap_convention():
     assert not chi0[0]  # gap 0.001 > tolerance 0
     d = distance_to_segments(rim[:1], a, b)
     assert d[0] == pytest.approx(off)
+
+
+def test_point_triangle_distance_against_a_dense_sampling_of_the_triangle():
+    rng = np.random.default_rng(3)
+    tri = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.2, 0.8, 0.0]])
+    # known cases: above the interior, beside an edge (in the plane), beyond a corner
+    p = np.array([[0.3, 0.3, 0.5], [0.5, -0.4, 0.0], [1.3, -0.4, 0.3]])
+    d = point_triangle_distance(p, np.broadcast_to(tri, (3, 3, 3)))
+    np.testing.assert_allclose(d, [0.5, 0.4, math.sqrt(0.3**2 + 0.4**2 + 0.3**2)], rtol=1e-12)
+    # random points against the nearest of many points of the triangle
+    u, v = np.meshgrid(np.linspace(0, 1, 401), np.linspace(0, 1, 401))
+    keep = u + v <= 1.0
+    grid = tri[0] + u[keep][:, None] * (tri[1] - tri[0]) + v[keep][:, None] * (tri[2] - tri[0])
+    q = rng.uniform(-1.0, 2.0, size=(40, 3))
+    tris = rng.uniform(-1.0, 1.0, size=(40, 3, 3))
+    tris[:20] = tri
+    d = point_triangle_distance(q, tris)
+    for k in range(20):
+        brute = np.linalg.norm(grid - q[k], axis=1).min()
+        assert d[k] <= brute + 1e-12 and brute - d[k] < 4e-3  # the grid's spacing bounds its error
+    for k in range(20, 40):  # and the distance is attained: no point of the triangle is closer
+        t = tris[k]
+        g = t[0] + u[keep][:, None] * (t[1] - t[0]) + v[keep][:, None] * (t[2] - t[0])
+        brute = np.linalg.norm(g - q[k], axis=1).min()
+        assert d[k] <= brute + 1e-12 and brute - d[k] < 1e-2
+
+
+def _planar_annulus(n, r_in=1.5, a=2.0, r_out=2.5):
+    """Three rings of n vertices in the plane z = 0 (the middle one the rim), triangulated."""
+    phi = 2 * np.pi * np.arange(n) / n
+    ring = lambda R: np.c_[R * np.cos(phi), R * np.sin(phi), np.zeros(n)]  # noqa: E731
+    pts = np.vstack([ring(r_in), ring(a), ring(r_out)])
+    tris = []
+    for band in (0, 1):
+        for i in range(n):
+            j = (i + 1) % n
+            lo, hi = band * n, (band + 1) * n
+            tris += [[lo + i, lo + j, hi + i], [lo + j, hi + j, hi + i]]
+    return pts, np.array(tris), np.arange(n, 2 * n)
+
+
+def test_rim_patches_are_the_triangles_around_each_rim_vertex():
+    pts, tri, rim = _planar_annulus(12)
+    patches = rim_patches(tri, rim)
+    assert len(patches) == 12
+    for v, t in zip(rim, patches):
+        assert np.all(np.any(tri[t] == v, axis=1))  # every patch triangle has the vertex
+        assert len(t) == np.count_nonzero(np.any(tri == v, axis=1)) == 6  # and all of them are there
+    with pytest.raises(InputError, match="belong to no wall triangle"):
+        rim_patches(tri, np.array([99]))
+
+
+def test_a_wire_in_a_pore_of_the_rim_touches_its_patches_and_not_its_points():
+    """A wire lies on the wall across the rim midway between two rim vertices: the point criterion misses it
+    (the rim vertices are 0.26 mm beside it), the two vertices' patches have it at its true gap."""
+    n = 24
+    pts, tri, rim_ids = _planar_annulus(n)
+    rim = pts[rim_ids]
+    patches = [pts[tri[t]] for t in rim_patches(tri, rim_ids)]
+    r, t, delta = 0.015, 0.05, 0.001
+    phi = np.pi / n  # between rim vertices 0 and 1
+    e = np.array([np.cos(phi), np.sin(phi), 0.0])
+    z = np.array([0.0, 0.0, r + t / 2 + delta])
+    a, b = (1.8 * e + z)[None], (2.2 * e + z)[None]
+    g = rim_gaps(rim, a, b, wire_radius_mm=r, wall_thickness_mm=t, patches=patches)
+    g_point = rim_gaps(rim, a, b, wire_radius_mm=r, wall_thickness_mm=t)
+    np.testing.assert_allclose(g[:2], delta, atol=1e-12)  # parallel to the wall: every sample at the same height
+    assert np.all(g[2:-1] > 0.1) and np.all(g <= g_point + 1e-12)
+    assert np.all(g_point > 0.2)
+    chi = rim_contact_indicator(rim, a, b, wire_radius_mm=r, wall_thickness_mm=t, tolerance_mm=0.002, patches=patches)
+    assert chi.tolist() == [True, True] + [False] * (n - 2)
+    assert not np.any(rim_contact_indicator(rim, a, b, wire_radius_mm=r, wall_thickness_mm=t, tolerance_mm=0.002))
+    cov = neck_coverage(rim, chi)
+    assert cov["eta_cov"] == pytest.approx(2 / n)
+    with pytest.raises(InputError, match="one entry per rim point"):
+        rim_gaps(rim, a, b, wire_radius_mm=r, wall_thickness_mm=t, patches=patches[:-1])
+
+
+def test_a_tilted_wire_is_measured_within_half_the_sample_spacing():
+    """The patch gap samples the wire: it may overestimate the gap by half the sample spacing, never
+    underestimate it."""
+    n = 24
+    pts, tri, rim_ids = _planar_annulus(n)
+    rim = pts[rim_ids]
+    patches = [pts[tri[t]] for t in rim_patches(tri, rim_ids)]
+    r, t = 0.015, 0.05
+    # a wire descending steeply onto the wall over rim vertex 0: its lowest end is 0.0123 above the surface
+    a = np.array([[2.0, 0.0, r + t / 2 + 0.0123]])
+    b = np.array([[2.0, 0.0, r + t / 2 + 1.0]])
+    for h in (0.1, 0.01):
+        g = rim_gaps(rim, a, b, wire_radius_mm=r, wall_thickness_mm=t, patches=patches, sample_spacing_mm=h)
+        assert 0.0123 - 1e-12 <= g[0] <= 0.0123 + 0.5 * h

@@ -1,13 +1,15 @@
 """Deployment metrics (paper eqs. 16-18) of a finished :class:`~contour_fenicsx.deploy.driver.Deployment`.
 
-Contact criterion for the neck rim: a rim point (on the deformed wall
-mid-surface) counts as covered when a wire centreline segment of the device
-passes within ``r_wire + t_wall / 2 + RIM_TOLERANCE_WIRE_RADII r_wire`` of it,
-i.e. the wire surface touches the wall surface up to one wire diameter of
-clearance (:func:`contour_fenicsx.metrics.rim_contact_indicator`).
-``rim_gap_mm`` gives that wire-wall gap over the rim points (smallest,
+Contact criterion for the neck rim: a rim vertex (on the deformed wall
+mid-surface) counts as covered when the surface of a wire comes within
+``RIM_TOLERANCE_WIRE_RADII r_wire`` (one wire diameter) of the wall's surface
+on the triangles that share the vertex, i.e. when the vertex is in contact
+(:func:`contour_fenicsx.metrics.rim_contact_indicator` with patches).
+``rim_gap_mm`` gives that wire-wall gap over the rim vertices (smallest,
 median, largest), so that a rim the device does not touch says how far off
-the wires are.
+the wires are. ``eta_cov_point`` and ``rim_point_gap_mm`` are the same with the
+stricter point criterion (a wire within the tolerance of the rim point
+itself), for comparison with earlier results.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import numpy as np
 import dolfinx
 from mpi4py import MPI
 
-from contour_fenicsx.metrics import distance_to_segments, neck_coverage, rim_contact_indicator
+from contour_fenicsx.metrics import neck_coverage, rim_gaps, rim_patches
 
 #: Clearance, in wire radii, still counted as rim contact (see the module docstring).
 RIM_TOLERANCE_WIRE_RADII = 2.0
@@ -33,14 +35,20 @@ def _gather_rows(comm, rows: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, 
 
 def deformed_rim(wall, rim_vertices: np.ndarray) -> np.ndarray:
     """Current positions of the rim (input vertex indices), ``(n, 3)``, on every rank."""
+    return deformed_vertices(wall, rim_vertices)
+
+
+def deformed_vertices(wall, vertices: np.ndarray) -> np.ndarray:
+    """Current positions of wall vertices (input vertex indices), ``(n, 3)``, on every rank (collective)."""
+    ids = np.asarray(vertices, dtype=np.int64)
     m = wall.mesh
     nv = m.topology.index_map(0).size_local + m.topology.index_map(0).num_ghosts
     geo = dolfinx.mesh.entities_to_geometry(m, 0, np.arange(nv, dtype=np.int32)).reshape(-1)
     keys = np.asarray(m.geometry.input_global_indices, dtype=np.int64)[geo]
     k, x = _gather_rows(wall.comm, wall.vertex_positions(), keys)
-    pos = np.searchsorted(k, rim_vertices)
-    if not np.all(k[np.minimum(pos, len(k) - 1)] == rim_vertices):
-        raise RuntimeError("rim vertices missing from the wall mesh")
+    pos = np.searchsorted(k, ids)
+    if not np.all(k[np.minimum(pos, len(k) - 1)] == ids):
+        raise RuntimeError("vertices missing from the wall mesh")
     return x[pos]
 
 
@@ -90,13 +98,22 @@ def deployment_metrics(dep) -> dict:
     """Metrics of the final state plus the run's figures (collective)."""
     system = dep.system
     wall = dep.wall
-    rim = deformed_rim(wall, np.asarray(dep.anatomy.neck.rim_vertices, dtype=np.int64))
+    rv = np.asarray(dep.anatomy.neck.rim_vertices, dtype=np.int64)
+    rim = deformed_rim(wall, rv)
     a, b = device_segments(system.beam)
-    covered = rim_contact_indicator(rim, a, b, wire_radius_mm=dep.r_wire, wall_thickness_mm=wall.parameters.thickness_mm,
-                                    tolerance_mm=RIM_TOLERANCE_WIRE_RADII * dep.r_wire)
+    # the wall triangles around each rim vertex, deformed
+    tri = np.asarray(dep.anatomy.triangles, dtype=np.int64)
+    around = rim_patches(tri, rv)
+    corners = np.unique(tri[np.concatenate(around)])
+    xc = deformed_vertices(wall, corners)
+    patches = [xc[np.searchsorted(corners, tri[t])] for t in around]
+    t_wall, tol = wall.parameters.thickness_mm, RIM_TOLERANCE_WIRE_RADII * dep.r_wire
+    # how far the wires are from the rim (negative: pressed into the wall)
+    gap = rim_gaps(rim, a, b, wire_radius_mm=dep.r_wire, wall_thickness_mm=t_wall, patches=patches)
+    gap_point = rim_gaps(rim, a, b, wire_radius_mm=dep.r_wire, wall_thickness_mm=t_wall)
+    covered = gap <= tol
     cov = neck_coverage(rim, covered)
-    # how far the wires are from the rim: the wire-wall gap at each rim point (negative: pressed into the wall)
-    gap = distance_to_segments(rim, a, b) - dep.r_wire - 0.5 * wall.parameters.thickness_mm
+    cov_point = neck_coverage(rim, gap_point <= tol)
     last = dep.history[-1] if dep.history else {}
     residual = system.equilibrium_residual()
     hub = system.hub_position()
@@ -132,6 +149,9 @@ def deployment_metrics(dep) -> dict:
         "rim_points": int(len(rim)),
         "rim_covered_points": int(np.count_nonzero(covered)),
         "rim_gap_mm": {"min": float(gap.min()), "median": float(np.median(gap)), "max": float(gap.max())},
+        "eta_cov_point": cov_point["eta_cov"],
+        "rim_point_gap_mm": {"min": float(gap_point.min()), "median": float(np.median(gap_point)),
+                             "max": float(gap_point.max())},
         "rim_contact_tolerance_mm": RIM_TOLERANCE_WIRE_RADII * dep.r_wire,
         "active_pairs_final": {k: int(v["active_points"]) for k, v in st["pairs"].items()},
         "size_warning": dep.size_warning,
