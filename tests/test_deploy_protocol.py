@@ -50,7 +50,7 @@ def test_overrides_and_bad_values_are_refused_with_the_name():
 
 
 def test_set_none_resets_an_optional_parameter_on_the_command_line():
-    """``--set wall_edge_length_mm=none`` gives the bundled case's own mesh, not the preset's 0.7 mm (the
+    """``--set wall_edge_length_mm=none`` gives the bundled case's own mesh, not the preset's 1.0 mm (the
     override used to be dropped with the options that were not given)."""
     import argparse
 
@@ -60,6 +60,6 @@ def test_set_none_resets_an_optional_parameter_on_the_command_line():
         return argparse.Namespace(preset="quick", overrides=list(sets), wires_per_layer=None, friction=None,
                                   release_height=None)
 
-    assert parameters_from_args(args()).wall_edge_length_mm == PRESETS["quick"].wall_edge_length_mm == 0.7
+    assert parameters_from_args(args()).wall_edge_length_mm == PRESETS["quick"].wall_edge_length_mm == 1.0
     assert parameters_from_args(args("wall_edge_length_mm=none")).wall_edge_length_mm is None
     assert parameters_from_args(args("wall_edge_length_mm=0.5")).wall_edge_length_mm == 0.5

@@ -50,11 +50,13 @@ class DeploymentParameters:
             approach and blooming ("low friction in early release").
         wall_edge_length_mm: Target edge length of the wall mesh of a
             bundled case (``None``: the case's default; an anatomy folder
-            keeps its own mesh). ``quick``: 0.7 mm, 2016 triangles on Case I
-            instead of 3616 at the default 0.47 mm mean edge: the wall block
-            was half of every factorization of the coupled matrix
-            (measured at the start of the Case I blooming: 0.12-0.15 s of
-            0.26 s with MUMPS).
+            keeps its own mesh). ``quick``: 1.0 mm, 1054 triangles on Case I
+            instead of 3616 at the default 0.47 mm mean edge: the wall's
+            block held 62 % of the flops of each factorization of the
+            coupled matrix at 0.7 mm (2016 triangles; measured on a
+            Jacobian of the Case I blooming), and 1.0 mm took the Case I
+            ``quick`` run from 0.18 to 0.14 s per Newton iteration of the
+            blooming (docs/deploy.md).
         rayleigh_alpha_per_s: Device mass-proportional damping (a viscous
             drag ``alpha rho A`` per unit wire length): the regularization of
             the quasi-static release.
@@ -79,7 +81,10 @@ class DeploymentParameters:
         max_penetration_wire_radii: Converged steps that penetrate deeper
             (in wire radii) are rejected and cut.
         axial_step_mm: Largest catheter tip or hub travel per step during
-            approach and blooming.
+            approach and blooming. ``quick``: 0.1 mm; on Case I it took the
+            blooming from 387 steps and 3374 Newton iterations to 293 and
+            2894 (the steps of its second half are shorter anyway, set by
+            convergence).
         crimp_time_s: Duration of the drive onto the crimped shape (stage 0,
             part one; 40 steps).
         crimp_settle_time_s: Settling against the catheter after the crimp
@@ -315,7 +320,7 @@ class DeploymentParameters:
 #: The resolution presets (``deploy --preset``).
 PRESETS: dict[str, DeploymentParameters] = {
     "quick": DeploymentParameters(preset="quick", wires_per_layer=12, max_element_length_mm=0.4,
-                                  wall_edge_length_mm=0.7),
+                                  wall_edge_length_mm=1.0, axial_step_mm=0.1),
     "standard": DeploymentParameters(preset="standard", wires_per_layer=36, max_element_length_mm=0.3,
                                      catheter_radius_mm=CATHETER_0027_RADIUS_MM),
     # 2 x 72 wires x 2 passes of 30 um in the lumen: 0.20 mm^2 of wire in the 0.22 mm^2 lumen of a
