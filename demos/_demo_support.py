@@ -460,6 +460,10 @@ def interpret(m: dict, g: dict, params: DeploymentParameters) -> list[str]:
         lines.append(f"No wire touches the wall (A_contact = {m['A_contact_final_mm2']:.3g} mm^2) and none reaches "
                      f"the neck rim: eta_cov = {m['eta_cov']:.3g} and g_max = {m['g_max_mm']:.2f} mm, the whole "
                      f"rim ({g['rim_length_mm']:.2f} mm).")
+        if x.get("points_beyond_outlets"):
+            lines.append(f"{x['points_beyond_outlets']} of the {x['n_points']} wire points lie beyond an open vessel "
+                         f"end, in the vessel's continuation that the model leaves out (the catheter is longer "
+                         f"than the modelled vessel).")
         if x["points_outside_lumen"] and g["axis_exit_behind_mm"] is not None:
             lines.append(f"{x['points_outside_lumen']} of the {x['n_points']} wire points lie outside the lumen: "
                          f"the part of the crimped device beyond the vessel wall that the straight catheter "

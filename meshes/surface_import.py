@@ -9,7 +9,7 @@ Pipeline (:func:`import_surface`):
    edge of zero-area triangles, drop disconnected debris smaller than 1% of
    the area (a warning says so); refuse non-manifold edges and vertices, and
    several large pieces;
-3. check units: a surface less than 1 mm across is refused as metres
+3. check units: a surface less than 4 mm across is refused as metres
    (< 0.2) or centimetres, one more than 1000 mm across as micrometres;
 4. orient the triangles consistently and outward (the lumen closed by flat
    caps at its open ends has a positive volume); trim triangles folded back
@@ -267,16 +267,30 @@ def check_vertex_manifold(points: np.ndarray, triangles: np.ndarray, *, what: st
         )
 
 
+#: Smallest extent (largest bounding-box side), in mm, of a surface taken as mm: the smallest Contour device
+#: is 5 mm across, so a whole lumen surface (sac and vessels) smaller than this cannot hold one.
+MIN_EXTENT_MM = 4.0
+
+
 def check_units(points: np.ndarray, *, what: str = "surface") -> None:
-    """Refuse a surface whose size says it is not in mm."""
+    """Refuse a surface whose size says it is not in mm.
+
+    Less than 0.2 units across: metres (an aneurysm with its vessels is
+    10-80 mm). From 0.2 to :data:`MIN_EXTENT_MM`: centimetres, since in mm
+    it would be smaller than the smallest device. More than 1000 units:
+    micrometres. A surface in centimetres that is 4-8 units across passes
+    this check; the deployment's size check then warns that the device is
+    far too large for the sac.
+    """
     extent = float(np.max(np.ptp(points, axis=0)))
     if extent < 0.2:
         raise InputError(
             f"{what} is only {extent:.3g} units across: that looks like metres, not mm; scale by 1000 (--scale 1000)"
         )
-    if extent < 1.0:
+    if extent < MIN_EXTENT_MM:
         raise InputError(
-            f"{what} is only {extent:.3g} units across: that looks like centimetres, not mm; scale by 10 (--scale 10)"
+            f"{what} is only {extent:.3g} units across: as mm it could not hold the smallest (5 mm) device, so it "
+            f"looks like centimetres, not mm; scale by 10 (--scale 10)"
         )
     if extent > 1000.0:
         raise InputError(

@@ -115,6 +115,9 @@ def test_the_stages_up_to_the_approach_write_their_outputs_and_checkpoints(stage
     # still crimped: nothing has left the catheter, whose tip is at the release height (1 mm into the sac)
     x = m["device_extent"]
     assert x["max_height_above_neck_mm"] < 1.0
+    # the crimped device (about 12 mm long) reaches past the open end of the 5 mm tube: those points are beyond
+    # the outlet, in the vessel's continuation, and no point is outside the lumen
+    assert 0 < x["points_beyond_outlets"] < x["n_points"] and x["points_outside_lumen"] == 0
     assert m["A_contact_final_mm2"] == 0.0
     assert m["max_penetration_mm"] < 0.5 * 0.015
     # the crimped wires (within the 0.27 mm catheter lumen, on the neck axis) are about 1.0 mm from the rim
@@ -507,6 +510,7 @@ def test_a_release_height_outside_the_sac_is_refused_and_a_misfit_device_warned_
     small = generate_sphere_on_tube(tube_radius_mm=0.6, tube_length_mm=3.0, sphere_radius_mm=1.4, edge_length_mm=0.4)
     dep = Deployment(preset("quick", wires_per_layer=4, release_height_mm=0.5), small, comm=comm)
     assert dep.size_warning is not None and "too large" in dep.size_warning and "7 mm" in dep.size_warning
+    assert "--scale 10" in dep.size_warning  # (a surface in cm that passed the import's unit check)
 
 
 def test_bad_set_options_are_refused(tmp_path, capsys):

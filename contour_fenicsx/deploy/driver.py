@@ -231,7 +231,9 @@ class Deployment:
         if math.isfinite(d_eq) and not (0.6 * d_eq <= D <= 1.6 * d_eq):
             self.size_warning = (f"device diameter {D:g} mm vs sac equivalent diameter {d_eq:.2f} mm "
                                  f"(volume {vol:.1f} mm^3): the device is far too "
-                                 f"{'large' if D > d_eq else 'small'} for this sac")
+                                 f"{'large' if D > d_eq else 'small'} for this sac"
+                                 + (" (if the surface was in centimetres, import it again with --scale 10)"
+                                    if D > d_eq else ""))
             self.log.warning("deploy: %s", self.size_warning)
 
     # ------------------------------------------------------------------ building

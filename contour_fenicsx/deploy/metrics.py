@@ -67,10 +67,14 @@ def device_extent(dep) -> dict:
     """Where the device's wire points are relative to the neck plane and the wall (collective).
 
     Heights are along the neck normal from the neck plane (positive into the
-    sac). A point is outside the lumen when it lies on the outer side of the
-    wall's mid-surface by more than the wire radius plus half the wall
-    thickness (a wire through the wall); points farther than 10 mm from the
-    wall count as outside.
+    sac). A point is beyond an outlet when it lies past the plane of an open
+    vessel end, within the end's radius (plus 0.5 mm) of its axis: in the
+    vessel's continuation, which the model does not have (a crimped device
+    in a catheter longer than the modelled vessel). Of the other points, one
+    is outside the lumen when it lies on the outer side of the wall's
+    mid-surface by more than the wire radius plus half the wall thickness (a
+    wire through the wall); points farther than 10 mm from the wall count as
+    outside.
     """
     system = dep.system
     beam = system.beam
@@ -82,7 +86,13 @@ def device_extent(dep) -> dict:
     wall = system.walls[0]
     d, _, _ = system.contact.wall_distance(wall, x, max_distance_mm=10.0)
     lumen_side = -dep.wall.outward_sign * d
-    outside = ~np.isfinite(d) | (lumen_side < -(dep.r_wire + 0.5 * wall.thickness_mm))
+    beyond = np.zeros(len(x), dtype=bool)
+    for o in dep.anatomy.outlets:
+        c, e = np.asarray(o.center, float), np.asarray(o.normal, float)
+        axial = (x - c) @ e
+        radial = np.linalg.norm((x - c) - axial[:, None] * e, axis=1)
+        beyond |= (axial > 0.0) & (radial <= 0.5 * o.diameter_mm + 0.5)
+    outside = ~beyond & (~np.isfinite(d) | (lumen_side < -(dep.r_wire + 0.5 * wall.thickness_mm)))
     comm = dep.comm
     n_all = comm.allreduce(int(len(x)), op=MPI.SUM)
     return {
@@ -90,6 +100,7 @@ def device_extent(dep) -> dict:
         "max_height_above_neck_mm": comm.allreduce(float(h.max(initial=-np.inf)), op=MPI.MAX),
         "fraction_above_neck": comm.allreduce(int(np.count_nonzero(h > 0)), op=MPI.SUM) / max(n_all, 1),
         "points_outside_lumen": comm.allreduce(int(np.count_nonzero(outside)), op=MPI.SUM),
+        "points_beyond_outlets": comm.allreduce(int(np.count_nonzero(beyond)), op=MPI.SUM),
         "n_points": n_all,
     }
 
