@@ -71,7 +71,8 @@ def neck_coverage(rim_points: np.ndarray, in_contact: np.ndarray) -> dict[str, f
     if chi.shape != (len(w),):
         raise InputError(f"in_contact must have one entry per rim point ({len(w)}), got shape {chi.shape}")
     chi = chi.astype(bool)
-    eta = float(np.sum(w[chi]) / L)
+    # (a whole rim covered is 1 exactly, not the round-off of its weights' sum over their total)
+    eta = 1.0 if np.all(chi) else min(1.0, float(np.sum(w[chi]) / L))
     if np.all(chi):
         g_max = 0.0
     elif not np.any(chi):

@@ -35,6 +35,19 @@ def test_full_and_no_coverage():
     assert none["eta_cov"] == 0.0 and none["g_max"] == pytest.approx(L) and none["A_contact_eq"] == 0.0
 
 
+def test_a_whole_rim_is_covered_exactly_once():
+    """eta_cov of a fully covered rim is 1.0, not 1 + round-off (a two-rank deployment test met 1.0000000000000002)."""
+    rng = np.random.default_rng(7)
+    for n in (7, 16, 101):
+        phi = np.sort(rng.uniform(0.0, 2 * np.pi, n))
+        rim = np.c_[np.cos(phi), np.sin(phi), 0.1 * rng.standard_normal(n)]
+        m = neck_coverage(rim, np.ones(n, bool))
+        assert m["eta_cov"] == 1.0 and m["g_max"] == 0.0 and m["A_contact_eq"] == m["A_neck_eq"]
+        chi = np.ones(n, bool)
+        chi[n // 2] = False
+        assert 0.0 < neck_coverage(rim, chi)["eta_cov"] < 1.0
+
+
 def test_gap_that_wraps_across_the_start():
     n = 360
     rim, phi = _circle(n, a=1.0)
