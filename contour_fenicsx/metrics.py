@@ -134,6 +134,16 @@ def distance_to_segments(points: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarra
     return out
 
 
+def _projection_inside(q: np.ndarray, t: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Whether the points ``q`` of the triangles' planes (normals ``n``) lie in the triangles ``t``: on the
+    inner side of every edge (barycentric signs)."""
+    inside = np.ones(len(q), dtype=bool)
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        u, v = t[:, i], t[:, j]
+        inside &= np.einsum("ij,ij->i", np.cross(v - u, q - u), n) >= 0.0
+    return inside
+
+
 def point_triangle_distance(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """Distance from ``points[k]`` (m, 3) to the triangle ``triangles[k]`` (m, 3, 3), for each k.
 
@@ -150,10 +160,7 @@ def point_triangle_distance(points: np.ndarray, triangles: np.ndarray) -> np.nda
     safe = np.where(ok, nn, 1.0)
     h = np.einsum("ij,ij->i", p - a, n) / safe
     q = p - h[:, None] * n  # projection on the plane
-    # barycentric signs: q is inside when it lies on the inner side of every edge
-    inside = ok.copy()
-    for u, v in ((a, b), (b, c), (c, a)):
-        inside &= np.einsum("ij,ij->i", np.cross(v - u, q - u), n) >= 0.0
+    inside = ok & _projection_inside(q, t, n)
     d_plane = np.abs(h) * np.sqrt(safe)
     d_edge = np.minimum(np.minimum(_point_segment_distance(p, a, b), _point_segment_distance(p, b, c)),
                         _point_segment_distance(p, c, a))
@@ -182,6 +189,59 @@ def rim_patches(triangles: np.ndarray, rim_vertices: np.ndarray) -> list[np.ndar
     return out
 
 
+def segment_segment_distance(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Distance between the segments ``p1[k] -> q1[k]`` and ``p2[k] -> q2[k]`` (each (m, 3)), for each k.
+
+    The closest points' parameters are clamped to the segments (parallel
+    segments take the first segment's start, or the nearest end); a segment
+    of zero length is a point.
+    """
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a = np.einsum("ij,ij->i", d1, d1)
+    e = np.einsum("ij,ij->i", d2, d2)
+    f = np.einsum("ij,ij->i", d2, r)
+    c = np.einsum("ij,ij->i", d1, r)
+    b = np.einsum("ij,ij->i", d1, d2)
+    tiny = 1e-30
+    denom = a * e - b * b
+    s = np.where(denom > 1e-12 * np.maximum(a * e, tiny), np.clip((b * f - c * e) / np.maximum(denom, tiny), 0.0, 1.0), 0.0)
+    t = (b * s + f) / np.maximum(e, tiny)
+    # t outside [0, 1]: clamp it and recompute s for that end of the second segment
+    s = np.where(t < 0.0, np.clip(-c / np.maximum(a, tiny), 0.0, 1.0),
+                 np.where(t > 1.0, np.clip((b - c) / np.maximum(a, tiny), 0.0, 1.0), s))
+    t = np.clip(t, 0.0, 1.0)
+    s = np.where((e <= tiny) & (a > tiny), np.clip(-c / np.maximum(a, tiny), 0.0, 1.0), s)  # a point for the second
+    s = np.where(a > tiny, s, 0.0)
+    t = np.where(e > tiny, t, 0.0)
+    t = np.where((e > tiny) & (a <= tiny), np.clip(f / np.maximum(e, tiny), 0.0, 1.0), t)
+    return np.linalg.norm((p1 + s[:, None] * d1) - (p2 + t[:, None] * d2), axis=1)
+
+
+def segment_triangle_distance(a: np.ndarray, b: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Distance from the segment ``a[k] -> b[k]`` (each (m, 3)) to the triangle ``triangles[k]`` (m, 3, 3).
+
+    Zero where the segment crosses the triangle; else the nearest of its two
+    end points to the triangle and of the segment to the triangle's three
+    edges.
+    """
+    t = np.asarray(triangles, dtype=float)
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    d = np.minimum(point_triangle_distance(a, t), point_triangle_distance(b, t))
+    for u, v in ((0, 1), (1, 2), (2, 0)):
+        d = np.minimum(d, segment_segment_distance(a, b, t[:, u], t[:, v]))
+    # a crossing: the end points on opposite sides of the plane, the crossing point inside the triangle
+    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    ha = np.einsum("ij,ij->i", a - t[:, 0], n)
+    hb = np.einsum("ij,ij->i", b - t[:, 0], n)
+    cross = (ha * hb < 0.0)
+    if np.any(cross):
+        w = ha[cross] / (ha[cross] - hb[cross])
+        x = a[cross] + w[:, None] * (b[cross] - a[cross])
+        d[np.flatnonzero(cross)[_projection_inside(x, t[cross], n[cross])]] = 0.0
+    return d
+
+
 def rim_gaps(
     rim_points: np.ndarray,
     seg_a: np.ndarray,
@@ -190,7 +250,6 @@ def rim_gaps(
     wire_radius_mm: float,
     wall_thickness_mm: float,
     patches: Sequence[np.ndarray] | None = None,
-    sample_spacing_mm: float | None = None,
 ) -> np.ndarray:
     """The wire-wall gap at each rim point (mm; negative: pressed into the wall).
 
@@ -201,10 +260,9 @@ def rim_gaps(
         wall_thickness_mm: Wall thickness (the rim is on the mid-surface).
         patches: Per rim point, the (k, 3, 3) corner coordinates of the wall
             triangles around it (:func:`rim_patches`): the gap is then the
-            wires' gap to that patch. Without them, the gap to the rim point.
-        sample_spacing_mm: With patches, the wire segments are measured at
-            points this far apart at most, so a gap is overestimated by at
-            most half of it (default a quarter of the wire radius).
+            wires' gap to that patch (exact distances between the wire
+            segments and the triangles). Without them, the gap to the rim
+            point.
     """
     for name, v in (("wire_radius_mm", wire_radius_mm), ("wall_thickness_mm", wall_thickness_mm)):
         if not (math.isfinite(v) and v > 0):
@@ -216,9 +274,6 @@ def rim_gaps(
         return d_point - offset
     if len(patches) != len(pts):
         raise InputError(f"patches must have one entry per rim point ({len(pts)}), got {len(patches)}")
-    h = 0.25 * wire_radius_mm if sample_spacing_mm is None else float(sample_spacing_mm)
-    if not (math.isfinite(h) and h > 0):
-        raise InputError(f"sample_spacing_mm must be positive, got {sample_spacing_mm}")
     from scipy.spatial import cKDTree
 
     a = np.asarray(seg_a, dtype=float)
@@ -235,15 +290,10 @@ def rim_gaps(
         # a segment farther than d_point + R from the rim point cannot come closer to its patch than the
         # nearest segment does (the rim point is a corner of the patch)
         cand = np.asarray(tree.query_ball_point(x, d_point[i] + R + hmax), dtype=np.int64)
-        L = np.linalg.norm(b[cand] - a[cand], axis=1)
-        k = np.maximum(1, np.ceil(L / h).astype(np.int64))
-        seg = np.repeat(np.arange(len(cand)), k + 1)
-        s = np.concatenate([np.linspace(0.0, 1.0, kk + 1) for kk in k])
-        q = a[cand][seg] + s[:, None] * (b[cand] - a[cand])[seg]
-        d = np.full(len(q), np.inf)
-        for T in tri:
-            d = np.minimum(d, point_triangle_distance(q, np.broadcast_to(T, (len(q), 3, 3))))
-        out[i] = min(float(d.min()), d_point[i])
+        ks = np.repeat(cand, len(tri))
+        kt = np.tile(np.arange(len(tri)), len(cand))
+        d = segment_triangle_distance(a[ks], b[ks], tri[kt])
+        out[i] = min(float(d.min(initial=np.inf)), d_point[i])
     return out - offset
 
 

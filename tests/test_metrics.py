@@ -15,6 +15,8 @@ from contour_fenicsx.metrics import (
     rim_contact_indicator,
     rim_gaps,
     rim_patches,
+    segment_segment_distance,
+    segment_triangle_distance,
 )
 
 
@@ -171,17 +173,41 @@ def test_a_wire_in_a_pore_of_the_rim_touches_its_patches_and_not_its_points():
         rim_gaps(rim, a, b, wire_radius_mm=r, wall_thickness_mm=t, patches=patches[:-1])
 
 
-def test_a_tilted_wire_is_measured_within_half_the_sample_spacing():
-    """The patch gap samples the wire: it may overestimate the gap by half the sample spacing, never
-    underestimate it."""
-    n = 24
-    pts, tri, rim_ids = _planar_annulus(n)
-    rim = pts[rim_ids]
-    patches = [pts[tri[t]] for t in rim_patches(tri, rim_ids)]
+def _dense(a, b, k=801):
+    s = np.linspace(0.0, 1.0, k)[:, None]
+    return a + s * (b - a)
+
+
+def test_segment_distances_against_dense_samplings():
+    """Segment-segment and segment-triangle distances: never above the nearest pair of dense samples, and no
+    further below it than the samples' spacing allows; zero where a segment crosses the triangle."""
+    rng = np.random.default_rng(11)
+    u, v = np.meshgrid(np.linspace(0, 1, 121), np.linspace(0, 1, 121))
+    keep = u + v <= 1.0
+    for trial in range(30):
+        p1, q1, p2, q2 = rng.uniform(-1.0, 1.0, size=(4, 3))
+        if trial == 0:
+            q2 = p2 + 0.5 * (q1 - p1)  # parallel
+        if trial == 1:
+            q2 = p2.copy()  # a point
+        d = segment_segment_distance(p1[None], q1[None], p2[None], q2[None])[0]
+        S1, S2 = _dense(p1, q1), _dense(p2, q2)
+        brute = np.min(np.linalg.norm(S1[:, None] - S2[None], axis=2))
+        assert d <= brute + 1e-12 and brute - d < 4e-3
+        tri = rng.uniform(-1.0, 1.0, size=(3, 3))
+        g = tri[0] + u[keep][:, None] * (tri[1] - tri[0]) + v[keep][:, None] * (tri[2] - tri[0])
+        dt = segment_triangle_distance(p1[None], q1[None], tri[None])[0]
+        brute = np.min(np.linalg.norm(S1[::8, None] - g[None], axis=2))
+        assert dt <= brute + 1e-12 and brute - dt < 4e-2  # (the grid of the triangle: up to 0.024 apart)
+    tri = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    through = segment_triangle_distance(np.array([[0.2, 0.2, -1.0]]), np.array([[0.3, 0.2, 1.0]]), tri[None])
+    beside = segment_triangle_distance(np.array([[0.8, 0.8, -1.0]]), np.array([[0.8, 0.8, 1.0]]), tri[None])
+    assert through[0] == 0.0 and beside[0] == pytest.approx(0.3 * math.sqrt(2.0), rel=1e-12)
+    # a wire descending steeply onto the wall: the exact gap, not a sampled one
+    pts, tris, rim_ids = _planar_annulus(24)
+    patches = [pts[tris[t]] for t in rim_patches(tris, rim_ids)]
     r, t = 0.015, 0.05
-    # a wire descending steeply onto the wall over rim vertex 0: its lowest end is 0.0123 above the surface
     a = np.array([[2.0, 0.0, r + t / 2 + 0.0123]])
-    b = np.array([[2.0, 0.0, r + t / 2 + 1.0]])
-    for h in (0.1, 0.01):
-        g = rim_gaps(rim, a, b, wire_radius_mm=r, wall_thickness_mm=t, patches=patches, sample_spacing_mm=h)
-        assert 0.0123 - 1e-12 <= g[0] <= 0.0123 + 0.5 * h
+    b = np.array([[2.3, 0.0, r + t / 2 + 0.0123 + 1.0]])
+    g = rim_gaps(pts[rim_ids], a, b, wire_radius_mm=r, wall_thickness_mm=t, patches=patches)
+    assert g[0] == pytest.approx(0.0123, abs=1e-12)
