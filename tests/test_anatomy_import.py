@@ -173,7 +173,7 @@ def test_empty_unreadable_and_missing_files(tmp_path):
 
 
 def test_centimetres_are_refused_with_the_factor(sot):
-    """The sphere-on-tube in cm is 1.3 units across: too small to hold any device as mm."""
+    """The sphere-on-tube in cm is 1.06 units across: too small to hold any device as mm."""
     with pytest.raises(InputError, match="looks like centimetres.*scale by 10"):
         import_surface((sot.points * 0.1, sot.triangles))
     b = import_surface((sot.points * 0.1, sot.triangles), options=ImportOptions(scale=10.0, edge_length_mm=0.6))
