@@ -110,13 +110,13 @@ def deployment_metrics(dep) -> dict:
     system = dep.system
     wall = dep.wall
     rv = np.asarray(dep.anatomy.neck.rim_vertices, dtype=np.int64)
-    rim = deformed_rim(wall, rv)
     a, b = device_segments(system.beam)
-    # the wall triangles around each rim vertex, deformed
+    # the wall triangles around each rim vertex, deformed (their corners include the rim: one gather for both)
     tri = np.asarray(dep.anatomy.triangles, dtype=np.int64)
     around = rim_patches(tri, rv)
     corners = np.unique(tri[np.concatenate(around)])
     xc = deformed_vertices(wall, corners)
+    rim = xc[np.searchsorted(corners, rv)]
     patches = [xc[np.searchsorted(corners, tri[t])] for t in around]
     t_wall, tol = wall.parameters.thickness_mm, RIM_TOLERANCE_WIRE_RADII * dep.r_wire
     # how far the wires are from the rim (negative: pressed into the wall)
