@@ -19,12 +19,12 @@ PARAMS = BraidParameters(wires_per_layer=4)
 R_WIRE = 0.5 * PARAMS.wire_diameter_mm
 
 
-def _system(comm, *, shrink_mm: float):
+def _system(comm, *, shrink_mm: float, beta_s: float = 0.0):
     bm = build_braid_mesh(PARAMS, comm=comm, merge_hub=True, with_diagnostics=False)
     beam = BeamModel(bm.mesh, BeamSection.circular(PARAMS.wire_diameter_mm), vertex_tags=bm.vertex_tags,
                      cell_tags=bm.wire_tags, reference_normal=bm.normals,
                      dynamics=NewmarkParameters.from_spectral_radius(0.9),
-                     damping=RayleighDamping(alpha_per_s=2e6), max_rotation_increment=0.5)
+                     damping=RayleighDamping(alpha_per_s=2e6, beta_s=beta_s), max_rotation_increment=0.5)
     beam.set_mode("dynamic")
     hub = bm.proximal_pole.mean(axis=0)
     d = bm.distal_pole.mean(axis=0) - hub
@@ -96,6 +96,63 @@ def _crimped_a_little(comm):
     system, hub, d, r0 = _system(comm, shrink_mm=0.1)
     AdaptiveStepper(system, StepperOptions(dt_initial=0.25, dt_min=1e-3, dt_max=0.25), label="crimp").run(0.0, 1.0)
     return system
+
+
+def _start_residual(system, t: float, dt: float, *, predict: bool) -> float:
+    """Residual norm of the first Newton iterate of the step to ``t``: the committed shape or the prediction."""
+    b = system.beam
+    system.prepare(t, dt)
+    w = b.w.x.array.reshape(-1, 6)
+    w[:, :3] = b.u_n.x.array.reshape(-1, 6)[:, :3]
+    w[:, 3:] = 0.0
+    if predict:
+        system.predict(dt, t=t)
+    return system.solver.residual_norm()
+
+
+@pytest.mark.mpi
+def test_the_prediction_keeps_a_moving_damped_device_near_its_balance(comm):
+    """With stiffness-proportional damping a device that moves starts a step from the committed shape with
+    its strain rates reversed (a force jump of twice the damping force); the prediction from the last
+    increment starts near the balance (the creeping crimped 2 x 72 device: 543 N against 7 N)."""
+    system, hub, d, r0 = _system(comm, shrink_mm=0.1, beta_s=0.01)
+    AdaptiveStepper(system, StepperOptions(dt_initial=0.05, dt_min=1e-3, dt_max=0.05), label="crimp").run(0.0, 0.3)
+    dt = system._last_increment["dt"]
+    t = system.beam.t + dt
+    snap = system.snapshot()
+    r_committed = _start_residual(system, t, dt, predict=False)
+    system.restore(snap)
+    r_predicted = _start_residual(system, t, dt, predict=True)
+    print(f"start residual: committed shape {r_committed:.3g} N, predicted {r_predicted:.3g} N")
+    assert r_predicted < 0.2 * r_committed, (r_predicted, r_committed)
+    system.destroy()
+
+
+@pytest.mark.mpi
+def test_the_rigid_prediction_moves_the_device_with_the_hub_and_keeps_its_deformation(comm):
+    """The approach's prediction: the hub's increment now, plus the last increment less the hub's part of it,
+    scaled to the step; before the first step the rigid translation alone."""
+    system, hub, d, r0 = _system(comm, shrink_mm=0.0)
+    b = system.beam
+    V = np.array([0.0, 0.5, 0.2])  # mm/s
+    system.hub_path = lambda t: V * t
+    n = b.w.x.array.reshape(-1, 6).shape[0]
+    rng = np.random.default_rng(3)
+    un = b.u_n.x.array.reshape(-1, 6)[:, :3].copy()
+    system.rigid_prediction = True
+    system.predict(0.1, t=1.0)
+    w = b.w.x.array.reshape(-1, 6)
+    np.testing.assert_allclose(w[:, :3], un + 0.1 * V, atol=1e-14)
+    np.testing.assert_allclose(w[:, 3:], 0.0, atol=0)
+    inc = {"dt": 0.2, "u": rng.normal(size=(n, 3)) * 1e-3, "theta": rng.normal(size=(n, 3)) * 1e-3}
+    system._last_increment = inc
+    system.predict(0.1, t=1.0)  # the last step 0.7 -> 0.9 s, this one 0.9 -> 1.0 s
+    np.testing.assert_allclose(w[:, :3], un + 0.1 * V + 0.5 * (inc["u"] - 0.2 * V), atol=1e-14)
+    np.testing.assert_allclose(w[:, 3:], 0.5 * inc["theta"], atol=1e-15)
+    system.rigid_prediction = False
+    system.predict(0.1, t=1.0)
+    np.testing.assert_allclose(w[:, :3], un + 0.5 * inc["u"], atol=1e-14)
+    system.destroy()
 
 
 @pytest.mark.mpi

@@ -630,7 +630,9 @@ class Deployment:
         rec = self._stage_record("settle")
         t1 = rec.t_start + self.p.settle_time_s
         s.t["settle"] = (rec.t_start, t1)
+        self.system.use_predictor = self.p.settle_predictor
         self._run_stage("settle", t1, self.p.settle_time_s / 4, record=rec)
+        self.system.use_predictor = False
         self._finish(rec)
 
     def approach(self) -> None:

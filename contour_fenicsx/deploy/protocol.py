@@ -172,9 +172,16 @@ class DeploymentParameters:
         blooming_predictor: Start each Newton solve of the blooming from the
             last accepted increment scaled to the step
             (:meth:`~contour_fenicsx.deploy.system.DeviceSystem.predict`).
+        settle_predictor: Start each Newton solve of the settling in the
+            anatomy (stage 1) from the last accepted increment scaled to the
+            step. The crimped device is still creeping there under the
+            stiffness-proportional damping, and from the committed shape the
+            damping force jumps by twice its value (see
+            :meth:`~contour_fenicsx.deploy.system.DeviceSystem.predict`).
         approach_predictor: Start each Newton solve of the approach from the
-            rigid translation of the device by the hub's increment (its steps
-            are one rigid translation of device and catheter): from the
+            rigid translation of the device by the hub's increment plus the
+            last increment's deformation (its steps are one rigid translation
+            of device and catheter, with the creep): from the
             committed state the grip springs meet the hub's prescribed jump,
             and with the cap on vertex translations per Newton iteration a
             0.05 mm step needs more than 12 iterations (the step is cut).
@@ -245,6 +252,7 @@ class DeploymentParameters:
     newton_line_search: str = "basic"
     blooming_predictor: bool = True
     approach_predictor: bool = True
+    settle_predictor: bool = True
     pole_contact_ramp_mm: float = 1.0
     contact_geometric_tangent: bool = False
     wall_tangent_per_step: bool = True
@@ -306,7 +314,7 @@ class DeploymentParameters:
             raise InputError(f"newton_line_search must be basic, bt, l2 or cp, got {self.newton_line_search!r}")
         if not (isinstance(self.newton_extra_iterations, int) and self.newton_extra_iterations >= 0):
             raise InputError(f"newton_extra_iterations must be an integer >= 0, got {self.newton_extra_iterations!r}")
-        for n in ("blooming_predictor", "approach_predictor", "contact_geometric_tangent", "wall_tangent_per_step"):
+        for n in ("blooming_predictor", "approach_predictor", "settle_predictor", "contact_geometric_tangent", "wall_tangent_per_step"):
             if not isinstance(getattr(self, n), bool):
                 raise InputError(f"DeploymentParameters.{n} must be True or False, got {getattr(self, n)!r}")
         if not (isinstance(self.output_every, int) and self.output_every >= 1):

@@ -329,28 +329,48 @@ class DeviceSystem:
         (crimping, retraction, sliding) this removes most of the first
         residual; before the first step nothing is predicted. With
         :attr:`rigid_prediction` (the approach, a rigid translation of device
-        and catheter) every wire vertex is moved by the hub's prescribed
-        increment from ``t - dt`` to ``t`` instead, rotations and wall
-        unchanged.
+        and catheter) the hub's prescribed increment from ``t - dt`` to ``t``
+        replaces the hub's part of the last increment: every wire vertex moves
+        by it plus the last increment's deformation relative to the hub,
+        scaled to ``dt`` (before the first step, the rigid translation alone).
+
+        Why the deformation is kept: starting from the committed shape
+        (``u = u_n``), the Newmark-consistent strain rates are about
+        ``-Gamma_dot_n``, the committed rates reversed, and the
+        stiffness-proportional damping (``beta_s``) turns that into a force
+        jump of twice its committed value. The crimped 2 x 72 device still
+        creeps with that damping when the anatomy stage starts; its steps began
+        from residuals of 240-530 N from the committed shape, 44 N from the
+        rigid translation alone and 8.7 N with the deformation kept (one
+        approach step of 1.6e-3 s, docs/deploy.md).
         """
-        if self.rigid_prediction and t is not None:
-            b = self.beam
-            w = b.w.x.array.reshape(-1, 6)
-            d = np.asarray(self.hub_path(t), float) - np.asarray(self.hub_path(t - dt), float)
-            w[:, :3] = b.u_n.x.array.reshape(-1, 6)[:, :3] + d[None, :]
-            w[:, 3:] = 0.0
-            if self.wall is not None:
-                self.wall.U.x.array[:] = self.wall.U_n.x.array
-            return
-        if self._last_increment is None:
-            return
-        ratio = dt / self._last_increment["dt"]
         b = self.beam
         w = b.w.x.array.reshape(-1, 6)
-        w[:, :3] = b.u_n.x.array.reshape(-1, 6)[:, :3] + ratio * self._last_increment["u"]
-        w[:, 3:] = ratio * self._last_increment["theta"]
+        inc = self._last_increment
+        if self.rigid_prediction and t is not None:
+            d = np.asarray(self.hub_path(t), float) - np.asarray(self.hub_path(t - dt), float)
+            un = b.u_n.x.array.reshape(-1, 6)[:, :3]
+            if inc is None:
+                w[:, :3] = un + d[None, :]
+                w[:, 3:] = 0.0
+                if self.wall is not None:
+                    self.wall.U.x.array[:] = self.wall.U_n.x.array
+                return
+            t_n = t - dt
+            ratio = dt / inc["dt"]
+            d_last = np.asarray(self.hub_path(t_n), float) - np.asarray(self.hub_path(t_n - inc["dt"]), float)
+            w[:, :3] = un + d[None, :] + ratio * (inc["u"] - d_last[None, :])
+            w[:, 3:] = ratio * inc["theta"]
+            if self.wall is not None:
+                self.wall.U.x.array[:] = self.wall.U_n.x.array + ratio * inc["wall"]
+            return
+        if inc is None:
+            return
+        ratio = dt / inc["dt"]
+        w[:, :3] = b.u_n.x.array.reshape(-1, 6)[:, :3] + ratio * inc["u"]
+        w[:, 3:] = ratio * inc["theta"]
         if self.wall is not None:
-            self.wall.U.x.array[:] = self.wall.U_n.x.array + ratio * self._last_increment["wall"]
+            self.wall.U.x.array[:] = self.wall.U_n.x.array + ratio * inc["wall"]
 
     def _store_increment(self, dt: float) -> None:
         b = self.beam
