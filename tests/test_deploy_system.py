@@ -131,7 +131,7 @@ def test_the_prediction_keeps_a_moving_damped_device_near_its_balance(comm):
 @pytest.mark.mpi
 def test_the_rigid_prediction_moves_the_device_with_the_hub_and_keeps_its_deformation(comm):
     """The approach's prediction: the hub's increment now, plus the last increment less the hub's part of it,
-    scaled to the step; before the first step the rigid translation alone."""
+    scaled to the step (at most twice); before the first step the rigid translation alone."""
     system, hub, d, r0 = _system(comm, shrink_mm=0.0)
     b = system.beam
     V = np.array([0.0, 0.5, 0.2])  # mm/s
@@ -149,9 +149,14 @@ def test_the_rigid_prediction_moves_the_device_with_the_hub_and_keeps_its_deform
     system.predict(0.1, t=1.0)  # the last step 0.7 -> 0.9 s, this one 0.9 -> 1.0 s
     np.testing.assert_allclose(w[:, :3], un + 0.1 * V + 0.5 * (inc["u"] - 0.2 * V), atol=1e-14)
     np.testing.assert_allclose(w[:, 3:], 0.5 * inc["theta"], atol=1e-15)
+    system.predict(1.0, t=1.9)  # five times the last step: extrapolated twice (MAX_EXTRAPOLATION)
+    np.testing.assert_allclose(w[:, :3], un + 1.0 * V + 2.0 * (inc["u"] - 0.2 * V), atol=1e-14)
+    np.testing.assert_allclose(w[:, 3:], 2.0 * inc["theta"], atol=1e-15)
     system.rigid_prediction = False
     system.predict(0.1, t=1.0)
     np.testing.assert_allclose(w[:, :3], un + 0.5 * inc["u"], atol=1e-14)
+    system.predict(1.0, t=1.9)
+    np.testing.assert_allclose(w[:, :3], un + 2.0 * inc["u"], atol=1e-14)
     system.destroy()
 
 

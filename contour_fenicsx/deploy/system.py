@@ -54,6 +54,10 @@ class StepInfo:
     hub_position: np.ndarray
 
 
+#: Largest factor by which :meth:`DeviceSystem.predict` extrapolates the last increment.
+MAX_EXTRAPOLATION = 2.0
+
+
 class DeviceSystem:
     """Beams + (optional) wall + catheter + contact as one steppable system.
 
@@ -343,6 +347,13 @@ class DeviceSystem:
         from residuals of 240-530 N from the committed shape, 44 N from the
         rigid translation alone and 8.7 N with the deformation kept (one
         approach step of 1.6e-3 s, docs/deploy.md).
+
+        The extrapolation factor ``dt / dt_last`` is capped at
+        :data:`MAX_EXTRAPOLATION`: within a stage steps grow by at most 1.5
+        per step, but the first step of a stage can be hundreds of times
+        longer than the last one of the stage before (a short last step that
+        ends the stage at its time), and the settled `quick` device's approach
+        then started from 81 N instead of a few newtons.
         """
         b = self.beam
         w = b.w.x.array.reshape(-1, 6)
@@ -357,7 +368,7 @@ class DeviceSystem:
                     self.wall.U.x.array[:] = self.wall.U_n.x.array
                 return
             t_n = t - dt
-            ratio = dt / inc["dt"]
+            ratio = min(dt / inc["dt"], MAX_EXTRAPOLATION)
             d_last = np.asarray(self.hub_path(t_n), float) - np.asarray(self.hub_path(t_n - inc["dt"]), float)
             w[:, :3] = un + d[None, :] + ratio * (inc["u"] - d_last[None, :])
             w[:, 3:] = ratio * inc["theta"]
@@ -366,7 +377,7 @@ class DeviceSystem:
             return
         if inc is None:
             return
-        ratio = dt / inc["dt"]
+        ratio = min(dt / inc["dt"], MAX_EXTRAPOLATION)
         w[:, :3] = b.u_n.x.array.reshape(-1, 6)[:, :3] + ratio * inc["u"]
         w[:, 3:] = ratio * inc["theta"]
         if self.wall is not None:
