@@ -17,6 +17,8 @@ wall times, and says ``"complete": false`` until the deployment has finished.
 
     .venv/bin/python benchmarks/bench_deploy.py --anatomy I --preset full --work runs/full-I \
         --max-wall-time 5400 --out benchmarks/results/deploy_full_I.json
+
+``--crimped-state FILE`` starts from the crimped state of an earlier run (its stage 0) instead of crimping.
 """
 
 from __future__ import annotations
@@ -48,6 +50,9 @@ def main() -> None:
                          "temporary folder)")
     ap.add_argument("--max-wall-time", type=float, default=None, metavar="SECONDS",
                     help="stop with a partial checkpoint after this long (needs --work)")
+    ap.add_argument("--crimped-state", type=Path, default=None, metavar="FILE",
+                    help="import this crimped state instead of crimping (deploy --crimped-state); its crimp's "
+                         "record (steps, Newton iterations, wall time) comes with it")
     args = ap.parse_args()
     if args.max_wall_time is not None and args.work is None:
         ap.error("--max-wall-time needs --work (the stopped run must be kept to be resumed)")
@@ -78,6 +83,8 @@ def main() -> None:
             cmd += ["--set", s]
         if args.max_wall_time is not None:
             cmd += ["--max-wall-time", str(args.max_wall_time)]
+        if args.crimped_state is not None and not (folder / "run" / "checkpoints").is_dir():
+            cmd += ["--crimped-state", str(args.crimped_state.resolve())]
         if (folder / "run" / "checkpoints").is_dir():
             cmd += ["--resume"]
         tic = time.perf_counter()
@@ -93,12 +100,15 @@ def main() -> None:
             runs = (json.loads(log.read_text()) if log.is_file() else []) + runs
             if comm.rank == 0:
                 log.write_text(json.dumps(runs, indent=1))
-    shown = [c for c in cmd if not c.startswith(str(folder)) and c != "--resume"]
+    shown = [c for c in cmd if not c.startswith(str(folder)) and c != "--resume"
+             and not (args.crimped_state is not None and c == str(args.crimped_state.resolve()))]
     doc = {"benchmark": "bench_deploy", "commit": git_commit(), "ranks": comm.size, "machine": platform.processor(),
            "command": "contour-fenicsx " + " ".join(shown), "complete": code == 0,
            "exit_code": code, "wall_time_s": sum(r["wall_time_s"] for r in runs),
            "peak_rss_mb_per_rank": max(r["peak_rss_mb_per_rank"] for r in runs), "invocations": runs,
-           "n_wires": None if metrics is None else metrics["n_wires"], "metrics": metrics}
+           "n_wires": None if metrics is None else metrics["n_wires"],
+           "crimped_state_imported": None if args.crimped_state is None else str(args.crimped_state),
+           "metrics": metrics}
     if comm.rank == 0:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(doc, indent=1))

@@ -22,6 +22,10 @@ def test_presets_and_their_catheters():
     assert wire / (math.pi * CATHETER_0027_RADIUS_MM**2) < 0.6
     for name, p in PRESETS.items():
         assert p.preset == name
+    # the full device's nine rings press on the catheter together: a stiffer catheter, and the stagnation floor
+    # of its 144 packed wires (docs/deploy.md)
+    assert PRESETS["full"].catheter_penalty_scale == 10 * PRESETS["quick"].catheter_penalty_scale
+    assert PRESETS["full"].newton_stagnation_atol_N > 0.1 > PRESETS["quick"].newton_stagnation_atol_N
 
 
 def test_overrides_and_bad_values_are_refused_with_the_name():

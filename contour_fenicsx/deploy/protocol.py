@@ -333,8 +333,13 @@ PRESETS: dict[str, DeploymentParameters] = {
                                      catheter_radius_mm=CATHETER_0027_RADIUS_MM),
     # 2 x 72 wires x 2 passes of 30 um in the lumen: 0.20 mm^2 of wire in the 0.22 mm^2 lumen of a
     # 0.021" catheter (packing 0.9, impossible); the 0.027" catheter gives 0.55.
+    # The full device's nine rings of crimped legs press on the catheter together: with the catheter penalty x 0.1
+    # the wire-catheter penetration crept to its bound (0.5 wire radii) in the settling and the approach's steps
+    # fell to 1e-5 s; with x 1 Newton stalled at 0.1-0.17 N (contact states of the 144 packed wires), above the
+    # 1e-2 N stagnation acceptance; with both changes the approach took 2 steps (docs/deploy.md).
     "full": DeploymentParameters(preset="full", wires_per_layer=72, max_element_length_mm=0.3,
-                                 catheter_radius_mm=CATHETER_0027_RADIUS_MM),
+                                 catheter_radius_mm=CATHETER_0027_RADIUS_MM, catheter_penalty_scale=1.0,
+                                 newton_stagnation_atol_N=0.2),
 }
 
 
