@@ -79,7 +79,9 @@ def _height_label(h: float) -> str:
 
 
 def plot(result: dict, path: Path) -> None:
-    """Contact area and pole displacement against time since the start of the blooming, one line per height."""
+    """Contact area from the start of the blooming, and the hub's axial displacement after the pole release
+    (``u_tip_axial``: from the pusher's final position, along the neck normal, positive into the sac), one
+    line per height."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -90,15 +92,19 @@ def plot(result: dict, path: Path) -> None:
         hist = e.get("history")
         if not hist:
             continue
-        t0 = e["metrics"]["stages"]["blooming"]["t_start"]
-        t = [x - t0 for x in hist["time_s"]]
-        axes[0].plot(t, hist["A_contact_mm2"], label=f"h = {e['release_height_mm']:g} mm")
-        axes[1].plot(t, hist["u_tip_axial_mm"], label=f"h = {e['release_height_mm']:g} mm")
+        name = f"h = {e['release_height_mm']:g} mm"
+        tb = e["metrics"]["stages"]["blooming"]["t_start"]
+        tr = e["metrics"]["stages"]["release"]["t_start"]
+        axes[0].plot([x - tb for x in hist["time_s"]], hist["A_contact_mm2"], label=name)
+        rows = list(zip(hist["time_s"], hist["u_tip_axial_mm"], hist["stage"]))
+        first = next(i for i, r in enumerate(rows) if r[2] == "release")
+        rel = rows[max(first - 1, 0):]  # from the last row of the held hub (the end of the blooming) on
+        axes[1].plot([t - tr for t, _, _ in rel], [1e3 * u for _, u, _ in rel], label=name)
+    axes[0].set_xlabel("time since the start of the blooming (s)")
     axes[0].set_ylabel("device-wall contact area A_contact (mm^2)")
-    axes[1].set_ylabel("hub displacement along the neck normal (mm)")
+    axes[1].set_xlabel("time since the pole release (s)")
+    axes[1].set_ylabel("hub displacement along the neck normal (um)")
     for a in axes:
-        a.set_xlabel("time since the start of the blooming (s)")
-        a.axvline(0.0, color="0.7", lw=0.8)
         a.legend(fontsize=8)
     fig.suptitle(f"release height study, Case {result['anatomy']}, preset {result['preset']}, "
                  f"{result['n_wires']} wires, friction {result['friction']}", fontsize=10)
