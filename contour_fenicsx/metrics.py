@@ -134,16 +134,6 @@ def distance_to_segments(points: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarra
     return out
 
 
-def _projection_inside(q: np.ndarray, t: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """Whether the points ``q`` of the triangles' planes (normals ``n``) lie in the triangles ``t``: on the
-    inner side of every edge (barycentric signs)."""
-    inside = np.ones(len(q), dtype=bool)
-    for i, j in ((0, 1), (1, 2), (2, 0)):
-        u, v = t[:, i], t[:, j]
-        inside &= np.einsum("ij,ij->i", np.cross(v - u, q - u), n) >= 0.0
-    return inside
-
-
 def point_triangle_distance(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """Distance from ``points[k]`` (m, 3) to the triangle ``triangles[k]`` (m, 3, 3), for each k.
 
@@ -160,7 +150,10 @@ def point_triangle_distance(points: np.ndarray, triangles: np.ndarray) -> np.nda
     safe = np.where(ok, nn, 1.0)
     h = np.einsum("ij,ij->i", p - a, n) / safe
     q = p - h[:, None] * n  # projection on the plane
-    inside = ok & _projection_inside(q, t, n)
+    # barycentric signs: q is inside when it lies on the inner side of every edge
+    inside = ok.copy()
+    for u, v in ((a, b), (b, c), (c, a)):
+        inside &= np.einsum("ij,ij->i", np.cross(v - u, q - u), n) >= 0.0
     d_plane = np.abs(h) * np.sqrt(safe)
     d_edge = np.minimum(np.minimum(_point_segment_distance(p, a, b), _point_segment_distance(p, b, c)),
                         _point_segment_distance(p, c, a))
@@ -189,32 +182,20 @@ def rim_patches(triangles: np.ndarray, rim_vertices: np.ndarray) -> list[np.ndar
     return out
 
 
+def _rows3(x) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(x, dtype=float).reshape(-1, 3))
+
+
 def segment_segment_distance(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> np.ndarray:
     """Distance between the segments ``p1[k] -> q1[k]`` and ``p2[k] -> q2[k]`` (each (m, 3)), for each k.
 
-    The closest points' parameters are clamped to the segments (parallel
-    segments take the first segment's start, or the nearest end); a segment
-    of zero length is a point.
+    The contact search's closest-point kernel
+    (``contact._kernels.segment_segment_closest``): robust for parallel
+    segments; a segment of zero length is a point.
     """
-    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
-    a = np.einsum("ij,ij->i", d1, d1)
-    e = np.einsum("ij,ij->i", d2, d2)
-    f = np.einsum("ij,ij->i", d2, r)
-    c = np.einsum("ij,ij->i", d1, r)
-    b = np.einsum("ij,ij->i", d1, d2)
-    tiny = 1e-30
-    denom = a * e - b * b
-    s = np.where(denom > 1e-12 * np.maximum(a * e, tiny), np.clip((b * f - c * e) / np.maximum(denom, tiny), 0.0, 1.0), 0.0)
-    t = (b * s + f) / np.maximum(e, tiny)
-    # t outside [0, 1]: clamp it and recompute s for that end of the second segment
-    s = np.where(t < 0.0, np.clip(-c / np.maximum(a, tiny), 0.0, 1.0),
-                 np.where(t > 1.0, np.clip((b - c) / np.maximum(a, tiny), 0.0, 1.0), s))
-    t = np.clip(t, 0.0, 1.0)
-    s = np.where((e <= tiny) & (a > tiny), np.clip(-c / np.maximum(a, tiny), 0.0, 1.0), s)  # a point for the second
-    s = np.where(a > tiny, s, 0.0)
-    t = np.where(e > tiny, t, 0.0)
-    t = np.where((e > tiny) & (a <= tiny), np.clip(f / np.maximum(e, tiny), 0.0, 1.0), t)
-    return np.linalg.norm((p1 + s[:, None] * d1) - (p2 + t[:, None] * d2), axis=1)
+    from contour_fenicsx.contact._kernels import segment_segment_distances
+
+    return segment_segment_distances(_rows3(p1), _rows3(q1), _rows3(p2), _rows3(q2))
 
 
 def segment_triangle_distance(a: np.ndarray, b: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -222,24 +203,13 @@ def segment_triangle_distance(a: np.ndarray, b: np.ndarray, triangles: np.ndarra
 
     Zero where the segment crosses the triangle; else the nearest of its two
     end points to the triangle and of the segment to the triangle's three
-    edges.
+    edges (the contact search's exact kernel,
+    ``contact._kernels._segment_triangle_dist2``).
     """
-    t = np.asarray(triangles, dtype=float)
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    d = np.minimum(point_triangle_distance(a, t), point_triangle_distance(b, t))
-    for u, v in ((0, 1), (1, 2), (2, 0)):
-        d = np.minimum(d, segment_segment_distance(a, b, t[:, u], t[:, v]))
-    # a crossing: the end points on opposite sides of the plane, the crossing point inside the triangle
-    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-    ha = np.einsum("ij,ij->i", a - t[:, 0], n)
-    hb = np.einsum("ij,ij->i", b - t[:, 0], n)
-    cross = (ha * hb < 0.0)
-    if np.any(cross):
-        w = ha[cross] / (ha[cross] - hb[cross])
-        x = a[cross] + w[:, None] * (b[cross] - a[cross])
-        d[np.flatnonzero(cross)[_projection_inside(x, t[cross], n[cross])]] = 0.0
-    return d
+    from contour_fenicsx.contact._kernels import segment_triangle_distances
+
+    t = np.ascontiguousarray(np.asarray(triangles, dtype=float).reshape(-1, 3, 3))
+    return segment_triangle_distances(_rows3(a), _rows3(b), t)
 
 
 def rim_gaps(

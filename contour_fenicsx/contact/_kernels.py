@@ -383,6 +383,25 @@ def _segment_triangle_dist2(a0, a1, t0, t1, t2):
 
 
 @njit(cache=True)
+def segment_triangle_distances(a, b, tris):
+    """Exact distance from segment ``a[k] -> b[k]`` to triangle ``tris[k]`` ((m, 3), (m, 3), (m, 3, 3))."""
+    out = np.empty(a.shape[0])
+    for k in range(a.shape[0]):
+        out[k] = np.sqrt(_segment_triangle_dist2(a[k], b[k], tris[k, 0], tris[k, 1], tris[k, 2]))
+    return out
+
+
+@njit(cache=True)
+def segment_segment_distances(p1, q1, p2, q2):
+    """Distance between segments ``p1[k] -> q1[k]`` and ``p2[k] -> q2[k]`` (each (m, 3))."""
+    out = np.empty(p1.shape[0])
+    for k in range(p1.shape[0]):
+        _, _, d2 = segment_segment_closest(p1[k], q1[k], p2[k], q2[k])
+        out[k] = np.sqrt(d2)
+    return out
+
+
+@njit(cache=True)
 def max_displacement2(x, x0):
     """max_i |x_i - x0_i|^2."""
     m = 0.0
