@@ -357,31 +357,29 @@ class DeviceSystem:
         """
         b = self.beam
         w = b.w.x.array.reshape(-1, 6)
+        un = b.u_n.x.array.reshape(-1, 6)[:, :3]
         inc = self._last_increment
-        if self.rigid_prediction and t is not None:
-            d = np.asarray(self.hub_path(t), float) - np.asarray(self.hub_path(t - dt), float)
-            un = b.u_n.x.array.reshape(-1, 6)[:, :3]
-            if inc is None:
-                w[:, :3] = un + d[None, :]
+        rigid = self.rigid_prediction and t is not None
+        if inc is None:
+            if rigid:
+                w[:, :3] = un + self._hub_increment(t - dt, t)
                 w[:, 3:] = 0.0
                 if self.wall is not None:
                     self.wall.U.x.array[:] = self.wall.U_n.x.array
-                return
-            t_n = t - dt
-            ratio = min(dt / inc["dt"], MAX_EXTRAPOLATION)
-            d_last = np.asarray(self.hub_path(t_n), float) - np.asarray(self.hub_path(t_n - inc["dt"]), float)
-            w[:, :3] = un + d[None, :] + ratio * (inc["u"] - d_last[None, :])
-            w[:, 3:] = ratio * inc["theta"]
-            if self.wall is not None:
-                self.wall.U.x.array[:] = self.wall.U_n.x.array + ratio * inc["wall"]
-            return
-        if inc is None:
             return
         ratio = min(dt / inc["dt"], MAX_EXTRAPOLATION)
-        w[:, :3] = b.u_n.x.array.reshape(-1, 6)[:, :3] + ratio * inc["u"]
+        shift = np.zeros(3)
+        if rigid:  # the hub's increment now, in place of its scaled part of the last increment
+            t_n = t - dt
+            shift = self._hub_increment(t_n, t) - ratio * self._hub_increment(t_n - inc["dt"], t_n)
+        w[:, :3] = un + shift[None, :] + ratio * inc["u"]
         w[:, 3:] = ratio * inc["theta"]
         if self.wall is not None:
             self.wall.U.x.array[:] = self.wall.U_n.x.array + ratio * inc["wall"]
+
+    def _hub_increment(self, t0: float, t1: float) -> np.ndarray:
+        """The hub's prescribed displacement from ``t0`` to ``t1`` (mm)."""
+        return np.asarray(self.hub_path(t1), float) - np.asarray(self.hub_path(t0), float)
 
     def _store_increment(self, dt: float) -> None:
         b = self.beam
