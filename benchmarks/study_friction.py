@@ -30,6 +30,7 @@ from pathlib import Path
 from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
 
 import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
+from _studies import deploy, log_tail, run_metrics  # benchmarks/_studies.py
 from mpi4py import MPI
 
 from contour_fenicsx.contact.laws import FRICTION_CASES
@@ -38,23 +39,6 @@ from contour_fenicsx.contact.laws import FRICTION_CASES
 KEYS = ("eta_cov", "g_max_mm", "A_neck_eq_mm2", "A_contact_eq_mm2", "A_contact_final_mm2", "u_tip_final_mm",
         "u_tip_axial_final_mm", "hub_height_above_neck_mm", "max_penetration_wire_radii", "kinetic_energy_final_mJ",
         "residual_norm_final", "in_equilibrium")
-
-
-def _metrics(folder: Path) -> dict | None:
-    f = folder / "metrics.json"
-    return json.loads(f.read_text()) if f.is_file() else None
-
-
-def _deploy(cmd: list[str], comm) -> int:
-    from contour_fenicsx.cli import main as cli
-
-    code = cli(cmd)
-    return int(comm.allreduce(code, op=MPI.MAX))
-
-
-def _log_tail(folder: Path, n: int = 5) -> list[str]:
-    f = folder / "deploy.log"
-    return f.read_text().splitlines()[-n:] if f.is_file() else []
 
 
 def _fresh_copy(src: Path, dst: Path, comm) -> None:
@@ -91,14 +75,14 @@ def main() -> None:
 
     base = work / "blooming"
     tic = time.perf_counter()
-    m = _metrics(base)
+    m = run_metrics(base)
     if not (m is not None and m.get("stopped_after") == "blooming"):
         resume = (base / "checkpoints").is_dir()
-        code = _deploy(["deploy", *common, "--friction", "p1", "--stop-after", "blooming", "--out", str(base)]
-                       + (["--resume"] if resume else []), comm)
+        code = deploy(["deploy", *common, "--friction", "p1", "--stop-after", "blooming", "--out", str(base)]
+                      + (["--resume"] if resume else []), comm)
         if code != 0:
             raise SystemExit(f"study_friction: the blooming run failed (exit {code}); see {base}/deploy.log")
-        m = _metrics(base)
+        m = run_metrics(base)
     blooming = {"wall_time_s": sum(s["wall_time_s"] for s in m["stages"].values()),
                 "this_invocation_s": time.perf_counter() - tic, "stages": m["stages"],
                 "newton_iterations": m["newton_iterations"], "n_steps": m["n_steps"]}
@@ -106,15 +90,15 @@ def main() -> None:
     cases = {}
     for case in args.cases:
         dst = work / case
-        mc = _metrics(dst)
+        mc = run_metrics(dst)
         reused = mc is not None and mc.get("stopped_after") == "release" and mc.get("friction") == case
         tic = time.perf_counter()
         code = 0
         if not reused:
             if not (dst / "checkpoints").is_dir():
                 _fresh_copy(base, dst, comm)
-            code = _deploy(["deploy", *common, "--friction", case, "--resume", "--out", str(dst)], comm)
-            mc = _metrics(dst) if code == 0 else None
+            code = deploy(["deploy", *common, "--friction", case, "--resume", "--out", str(dst)], comm)
+            mc = run_metrics(dst) if code == 0 else None
         entry = {"exit_code": code, "reused": reused, "this_invocation_s": time.perf_counter() - tic}
         if mc is not None:
             rel = mc["stages"]["release"]
@@ -124,7 +108,7 @@ def main() -> None:
             entry["same_blooming"] = mc["stages"]["blooming"] == m["stages"]["blooming"]
             entry["metrics"] = mc
         else:
-            entry["log_tail"] = _log_tail(dst)
+            entry["log_tail"] = log_tail(dst)
         cases[case] = entry
         if comm.rank == 0:
             print(f"study_friction: {case}: " + ("exit %d" % code if mc is None else

@@ -30,6 +30,7 @@ from pathlib import Path
 from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
 
 import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
+from _studies import deploy, log_tail, run_metrics  # benchmarks/_studies.py
 from mpi4py import MPI
 
 from contour_fenicsx.contact.laws import FRICTION_CASES
@@ -42,26 +43,9 @@ KEYS = ("eta_cov", "g_max_mm", "A_neck_eq_mm2", "A_contact_eq_mm2", "A_contact_f
 HISTORY = ("time_s", "A_contact_mm2", "u_tip_mm", "u_tip_axial_mm", "active_wire_wall")
 
 
-def _metrics(folder: Path) -> dict | None:
-    f = folder / "metrics.json"
-    return json.loads(f.read_text()) if f.is_file() else None
-
-
 def _finished(m: dict | None, h: float, friction: str) -> bool:
     return (m is not None and m.get("stopped_after") == "release" and m.get("friction") == friction
             and abs(float(m.get("release_height_mm", float("nan"))) - h) < 1e-12)
-
-
-def _deploy(cmd: list[str], comm) -> int:
-    from contour_fenicsx.cli import main as cli
-
-    code = cli(cmd)
-    return int(comm.allreduce(code, op=MPI.MAX))
-
-
-def _log_tail(folder: Path, n: int = 5) -> list[str]:
-    f = folder / "deploy.log"
-    return f.read_text().splitlines()[-n:] if f.is_file() else []
 
 
 def _history(folder: Path) -> dict:
@@ -146,7 +130,7 @@ def main() -> None:
     n_wires = None
     for i, h in enumerate(args.heights):
         dst = work / _height_label(h)
-        m = _metrics(dst)
+        m = run_metrics(dst)
         reused = _finished(m, h, args.friction)
         tic = time.perf_counter()
         code = 0
@@ -159,8 +143,8 @@ def main() -> None:
                     raise SystemExit(f"study_release_height: the first height's run left no crimped state "
                                      f"({crimped}); rerun the study")
                 cmd += ["--crimped-state", str(crimped)]
-            code = _deploy(cmd, comm)
-            m = _metrics(dst) if code == 0 else None
+            code = deploy(cmd, comm)
+            m = run_metrics(dst) if code == 0 else None
         entry = {"release_height_mm": h, "exit_code": code, "reused": reused,
                  "this_invocation_s": time.perf_counter() - tic}
         if m is not None and _finished(m, h, args.friction):
@@ -173,7 +157,7 @@ def main() -> None:
             entry["history"] = _history(dst)
             entry["metrics"] = m
         else:
-            entry["log_tail"] = _log_tail(dst)
+            entry["log_tail"] = log_tail(dst)
         heights[_height_label(h)] = entry
         if comm.rank == 0:
             print(f"study_release_height: h = {h:g} mm: " + (
