@@ -324,6 +324,14 @@ def test_pattern_growth_mid_solve(comm):
     assert contact.stats["rebuilds"] > rebuilds0
     assert contact.pattern_version >= v0
     assert A.getInfo()["nz_used"] > 0
+    # the pattern grew by merging the new pairs in (sparsity_growth): the same as built from the whole pattern
+    grown = comm.allreduce(contact.pattern_version > v0)
+    assert grown and solver.pattern_updates >= 1
+    assert contact.sparsity_growth(v0 - 1) is None  # before the pattern's reset at setup: rebuild in full
+    indptr, col = solver._extended._csr([contact.sparsity()])
+    a_ptr, a_col, _ = A.getValuesCSR()
+    np.testing.assert_array_equal(a_ptr, indptr)
+    np.testing.assert_array_equal(a_col, col)
 
 
 def test_bad_input_is_refused(comm):

@@ -414,6 +414,102 @@ def _two_bars(comm, prefix, **options):
     return solver, spring, (u0, u1)
 
 
+class _Springs:
+    """Springs ``k (u_a - u_b)`` between pairs of global dofs, added one at a time: a pattern that grows
+    (``sparsity_growth``; ``reset=True``: it says it cannot, as a contact pattern after a reset)."""
+
+    def __init__(self, k, pairs, *, reset=False):
+        self.k, self.all_pairs, self.n, self.reset = k, pairs, 1, reset
+        self.pattern_version = 0
+
+    def setup(self, solver):
+        self.solver = solver
+
+    def add_spring(self):
+        self.n += 1
+        self.pattern_version += 1
+
+    def _entries(self, pairs):
+        if self.solver.comm.rank != 0 or not pairs:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        r = np.concatenate([[a, a, b, b] for a, b in pairs]).astype(np.int64)
+        c = np.concatenate([[a, b, a, b] for a, b in pairs]).astype(np.int64)
+        return r, c
+
+    def sparsity(self):
+        return self._entries(self.all_pairs[: self.n])
+
+    def sparsity_growth(self, version):
+        return None if self.reset else self._entries(self.all_pairs[version + 1: self.n])
+
+    def prepare(self):
+        s = self.solver
+        v = np.zeros(s.layout.n_global)
+        for k, ui in enumerate(s.u):
+            n = ui.function_space.dofmap.index_map.size_local
+            v[s.layout.global_index[k][:n]] = ui.x.array[:n]
+        self.values = s.comm.allreduce(v)
+
+    def add_residual(self, b):
+        if self.solver.comm.rank == 0:
+            for ga, gb in self.all_pairs[: self.n]:
+                f = self.k * (self.values[ga] - self.values[gb])
+                b.setValues([ga, gb], [f, -f], addv=PETSc.InsertMode.ADD)
+        b.assemble()
+
+    def add_jacobian(self, A):
+        if self.solver.comm.rank == 0:
+            k = self.k
+            for ga, gb in self.all_pairs[: self.n]:
+                A.setValues([ga, gb], [ga, gb], [[k, -k], [-k, k]], addv=PETSc.InsertMode.ADD)
+
+
+@pytest.mark.mpi
+def test_a_grown_contribution_pattern_is_merged_in_and_equals_the_rebuilt_one(comm):
+    """A contribution's pattern that grows between solves (new springs, as new contact candidates) is merged
+    into the matrix (``sparsity_growth``) or, when the contribution cannot say what it gained, rebuilt from
+    the whole; both give the same pattern and the same Newton iterates."""
+    from contour_fenicsx.solvers.sparsity import ExtendedPattern
+
+    runs = {}
+    for reset in (False, True):
+        (V0, V1), (u0, u1), (v0, v1), bcs = _bar_pair(comm, 6, 5)
+        F0 = (1 + u0**2) * ufl.inner(ufl.grad(u0), ufl.grad(v0)) * ufl.dx - v0 * ufl.dx
+        F1 = ufl.inner(ufl.grad(u1), ufl.grad(v1)) * ufl.dx
+        J = [[ufl.derivative(F0, u0), None], [None, ufl.derivative(F1, u1)]]
+        lay = BlockLayout([V0, V1])
+        g = [comm.allreduce(lay.global_index[k][i] if i is not None else -1, op=MPI.MAX)
+             for k, i in ((0, _owned_dof_near(V0, [1.0, 0, 0])), (1, _owned_dof_near(V1, [2.0, 0, 0])),
+                          (0, _owned_dof_near(V0, [0.5, 0, 0])), (1, _owned_dof_near(V1, [2.6, 0, 0])))]
+        springs = _Springs(2.0, [(g[0], g[1]), (g[2], g[3])], reset=reset)
+        solver = NonlinearSolver([F0, F1], [u0, u1], J=J, bcs=bcs, contributions=[springs],
+                                 options=SolverOptions(atol=1e-12, linear_solver="mumps", factor_nonzeros_only=True),
+                                 prefix=f"t_grow{int(reset)}_")
+        calls = []
+        for name in ("grow", "update"):
+            setattr(solver._extended, name, (lambda f, n: lambda *a: (calls.append(n), f(*a))[1])(
+                getattr(solver._extended, name), name))
+        reports = [solver.solve()]
+        springs.add_spring()
+        reports.append(solver.solve())
+        ptr, col, _ = solver.A.getValuesCSR()
+        runs[reset] = (reports, [ui.x.array.copy() for ui in (u0, u1)], calls, ptr.copy(), col.copy())
+        assert solver.pattern_updates == 1
+        fresh = ExtendedPattern(solver.J, solver.layout).create([springs.sparsity()])
+        f_ptr, f_col, _ = fresh.getValuesCSR()
+        np.testing.assert_array_equal(ptr, f_ptr)
+        np.testing.assert_array_equal(col, f_col)
+        fresh.destroy()
+        solver.destroy()
+    (r_g, u_g, calls_g, *_), (r_f, u_f, calls_f, *_) = runs[False], runs[True]
+    assert calls_g == ["grow"] and calls_f == ["update"]
+    for a, b in zip(r_g, r_f):
+        assert a.converged and b.converged and a.iterations == b.iterations
+        np.testing.assert_allclose(a.residual_norms, b.residual_norms, rtol=1e-12, atol=1e-15)
+    for a, b in zip(u_g, u_f):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+
+
 @pytest.mark.mpi
 def test_factorizing_the_nonzeros_only_gives_the_same_newton_iterates(comm):
     """``factor_nonzeros_only``: the factorized matrix drops the spring's zero entries while it is off and

@@ -183,6 +183,9 @@ class ContactContribution:
         for p in needed:
             laws[p]  # raises a clear InputError if missing
         self.pattern_version = 0
+        # node-pair keys added at each pattern growth since the pattern was last reset: (version, keys)
+        self._growth: list[tuple[int, np.ndarray]] = []
+        self._growth_base = 0  # the pattern_version at that reset
         self.solver = None
         self.stats = {"rebuilds": 0, "pattern_growths": 0, "evaluations": 0, "time_gather_s": 0.0,
                       "time_search_s": 0.0, "time_eval_s": 0.0, "time_assembly_s": 0.0}
@@ -248,6 +251,7 @@ class ContactContribution:
         self._cache: dict[bool, list[RecordSet]] = {}
         self._cache_key = None
         self._pattern_keys = np.zeros(0, dtype=np.int64)
+        self._growth, self._growth_base = [], self.pattern_version + 1  # a solver of the old pattern rebuilds in full
         self._x_build = None
         self.cand_ww = np.zeros((0, 2), dtype=np.int64)
         self.cand_wall = [np.zeros((0, 2), dtype=np.int64) for _ in self.walls]
@@ -447,6 +451,14 @@ class ContactContribution:
             self._pattern_keys = np.insert(old, pos[~known], keys[~known])
             self.pattern_version += 1
             self.stats["pattern_growths"] += 1
+            self._growth.append((self.pattern_version, keys[~known]))
+
+    def _reset_pattern(self, keys: np.ndarray) -> None:
+        """Replace the pattern's node-pair keys (it may shrink: a new version without a growth record)."""
+        self._pattern_keys = keys
+        self.pattern_version += 1
+        self._growth = []
+        self._growth_base = self.pattern_version
 
     def _pattern_for_blends(self, recs) -> None:
         """Blended wall claims couple triangles that share only a vertex: add those pairs when they occur."""
@@ -579,6 +591,18 @@ class ContactContribution:
         """Global (row, col) pairs of every candidate pair seen since the last reset."""
         return K.pattern_entries(self._pattern_keys, self.n_nodes, self.node_dofs)
 
+    def sparsity_growth(self, version: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The (row, col) pairs :meth:`sparsity` gained since ``pattern_version`` was ``version``.
+
+        ``None`` when the pattern was reset (it may have lost pairs) since then: the caller takes the whole
+        :meth:`sparsity` instead.
+        """
+        if version < self._growth_base or version > self.pattern_version:
+            return None
+        new = [k for v, k in self._growth if v > version]
+        keys = np.concatenate(new) if new else np.zeros(0, dtype=np.int64)
+        return K.pattern_entries(keys, self.n_nodes, self.node_dofs)
+
     # ------------------------------------------------- activation and queries
     def set_excluded_vertices(self, body: WireBody, pair_type: str, vertices) -> None:
         """Replace the vertices of ``body`` excluded from ``pair_type`` (collective).
@@ -675,8 +699,7 @@ class ContactContribution:
         self._cache_key = None
         # drop pattern entries of pairs long gone (keeps the matrix lean)
         if len(self._pattern_keys) > 4 * len(self._candidate_keys) + 10000:
-            self._pattern_keys = self._candidate_keys.copy()
-            self.pattern_version += 1
+            self._reset_pattern(self._candidate_keys.copy())
         return committed
 
     def search_state(self) -> dict:
@@ -701,8 +724,7 @@ class ContactContribution:
         self._candidate_keys = np.array(state["candidate_keys"], dtype=np.int64)
         keys = np.array(state["pattern_keys"], dtype=np.int64)
         if not np.array_equal(keys, self._pattern_keys):
-            self._pattern_keys = keys
-            self.pattern_version += 1
+            self._reset_pattern(keys)
         self._cache = {}
         self._cache_key = None
 

@@ -73,6 +73,10 @@ class Contribution(Protocol):
     def sparsity(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Global (row, col) index pairs needed beyond the FE pattern."""
 
+    # Optional: ``sparsity_growth(version) -> (rows, cols) | None``, the pairs :meth:`sparsity` gained since
+    # :attr:`pattern_version` was ``version`` (``None``: it may have lost some too). The solver then merges
+    # those into its matrix's pattern instead of rebuilding it from the whole :meth:`sparsity`.
+
 
 #: MUMPS controls of every factorization here: null-pivot detection (ICNTL(24)), a workspace 200 %
 #: above MUMPS's estimate (ICNTL(14)), which parallel factorizations with delayed pivots can exceed, and
@@ -481,6 +485,13 @@ class NonlinearSolver:
         changed = self.A is None or versions != self._pattern_versions
         if not self.comm.allreduce(changed, op=MPI.LOR):
             return
+        if self.A is not None and self._extended is not None and self.options.matrix_type == "aij":
+            added = self._pattern_growth(versions)
+            if self.comm.allreduce(added is not None, op=MPI.LAND):
+                self._pattern_versions = versions
+                self._extended.grow(self.A, added)
+                self._pattern_changed()
+                return
         extra = []
         for c in self.contributions:
             s = c.sparsity() if hasattr(c, "sparsity") else None
@@ -507,11 +518,7 @@ class NonlinearSolver:
                 self._extended = ExtendedPattern(self.J, self.layout)
             if self.A is not None:
                 self._extended.update(self.A, extra)
-                self.snes.getKSP().getPC().reset()
-                self.pattern_updates += 1
-                self._lag_store = None
-                if self._nonzero is not None:
-                    self._nonzero.invalidate()
+                self._pattern_changed()
                 return
             self.A = self._extended.create(extra)
         else:
@@ -522,6 +529,26 @@ class NonlinearSolver:
         # without contributions' entries the pattern is the forms' own: nothing to drop
         P = self.A if self._nonzero is None or self._extended is None else self._nonzero.create_like(self.A)
         self.snes.setJacobian(self._jacobian_cb, self.A, P)
+
+    def _pattern_growth(self, versions: tuple) -> list | None:
+        """The pairs the contributions' patterns gained since the matrix was built, or ``None`` if one cannot say."""
+        added = []
+        for c, v_old, v in zip(self.contributions, self._pattern_versions, versions):
+            if v == v_old:
+                continue
+            grown = c.sparsity_growth(v_old) if hasattr(c, "sparsity_growth") else None
+            if grown is None:
+                return None
+            added.append(grown)
+        return added
+
+    def _pattern_changed(self) -> None:
+        """After the matrix was re-preallocated in place: a new factorization, lagged rows and nonzero copy."""
+        self.snes.getKSP().getPC().reset()
+        self.pattern_updates += 1
+        self._lag_store = None
+        if self._nonzero is not None:
+            self._nonzero.invalidate()
 
     # -- callbacks ---------------------------------------------------------------
     def _assign(self, x: PETSc.Vec) -> None:

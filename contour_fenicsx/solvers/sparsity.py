@@ -90,21 +90,31 @@ class ExtendedPattern:
         self.lgmap = A0.getLGMap()
         A0.destroy()
 
-    def _csr(self, extra: Sequence[tuple[np.ndarray, np.ndarray]]):
+    def _owned_keys(self, extra: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+        """Sorted unique keys ``local row * N + column`` of the pairs in ``extra`` that this rank owns (collective)."""
         er = np.concatenate([np.asarray(r, dtype=np.int64) for r, _ in extra]) if extra else np.zeros(0, np.int64)
         ec = np.concatenate([np.asarray(c, dtype=np.int64) for _, c in extra]) if extra else np.zeros(0, np.int64)
         er, ec = _exchange_to_owners(self.comm, er, ec, self.ranges)
-        ek = sorted_unique((er - self.rstart) * np.int64(self.N) + ec)
-        # merge with the FE keys without re-sorting them (both sorted)
-        pos = np.searchsorted(self.fe_keys, ek)
-        inside = pos < len(self.fe_keys)
+        return sorted_unique((er - self.rstart) * np.int64(self.N) + ec)
+
+    @staticmethod
+    def _merge(key: np.ndarray, ek: np.ndarray) -> np.ndarray:
+        """Sorted unique ``key`` with the sorted unique ``ek`` merged in (no re-sorting of ``key``)."""
+        pos = np.searchsorted(key, ek)
+        inside = pos < len(key)
         is_new = np.ones(len(ek), dtype=bool)
-        is_new[inside] = self.fe_keys[pos[inside]] != ek[inside]
-        key = np.insert(self.fe_keys, pos[is_new], ek[is_new])
-        lrow = key // self.N
+        is_new[inside] = key[pos[inside]] != ek[inside]
+        return np.insert(key, pos[is_new], ek[is_new])
+
+    def _csr(self, extra: Sequence[tuple[np.ndarray, np.ndarray]]):
+        self._key = self._merge(self.fe_keys, self._owned_keys(extra))
+        return self._csr_of_keys()
+
+    def _csr_of_keys(self):
+        key = self._key
         col = (key % self.N).astype(PETSc.IntType)
         indptr = np.zeros(self.n_local + 1, dtype=np.int64)
-        indptr[1:] = np.cumsum(np.bincount(lrow, minlength=self.n_local))
+        indptr[1:] = np.cumsum(np.bincount(key // self.N, minlength=self.n_local))
         return indptr.astype(PETSc.IntType), col
 
     def create(self, extra: Sequence[tuple[np.ndarray, np.ndarray]]) -> PETSc.Mat:
@@ -123,6 +133,18 @@ class ExtendedPattern:
     def update(self, A: PETSc.Mat, extra: Sequence[tuple[np.ndarray, np.ndarray]]) -> None:
         """Re-preallocate ``A`` in place with the FE pattern plus ``extra`` (values zeroed)."""
         indptr, col = self._csr(extra)
+        A.setPreallocationCSR((indptr, col))
+        A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+
+    def grow(self, A: PETSc.Mat, added: Sequence[tuple[np.ndarray, np.ndarray]]) -> None:
+        """Re-preallocate ``A`` (made by :meth:`create` or :meth:`update`) with the pairs ``added`` as well.
+
+        The same pattern as :meth:`update` with the old extra pairs and ``added`` together, without sorting
+        the old ones again: a contact pattern that grows by a few pairs at a time costs a merge instead of
+        a sort of all its entries (measured on the 2 x 72 device, 10.3e6 entries: 2 s per update).
+        """
+        self._key = self._merge(self._key, self._owned_keys(added))
+        indptr, col = self._csr_of_keys()
         A.setPreallocationCSR((indptr, col))
         A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
 
