@@ -26,6 +26,52 @@ def test_presets_and_their_catheters():
     # of its 144 packed wires (docs/deploy.md)
     assert PRESETS["full"].catheter_penalty_scale == 10 * PRESETS["quick"].catheter_penalty_scale
     assert PRESETS["full"].newton_stagnation_atol_N > 0.1 > PRESETS["quick"].newton_stagnation_atol_N
+    # the full device's Jacobian factorizes 2.7 times faster with METIS; the small one's analyses are cheaper with
+    # QAMD (docs/deploy.md)
+    assert PRESETS["full"].mumps_ordering == "metis"
+    assert PRESETS["quick"].mumps_ordering == PRESETS["standard"].mumps_ordering == "qamd"
+
+
+def test_the_coupled_newton_solve_orders_with_the_preset_s_mumps_ordering():
+    from types import SimpleNamespace
+
+    from contour_fenicsx.deploy.driver import Deployment
+    from contour_fenicsx.solvers import SolverOptions
+
+    beam = SimpleNamespace(default_solver_options=lambda: SolverOptions(atol=1e-12, update_atol=1e-14))
+    for name in ("quick", "full"):
+        run = SimpleNamespace(p=preset(name))
+        o = Deployment._solver_options(run, beam, wall=True)
+        assert o.mumps_ordering == PRESETS[name].mumps_ordering and o.linear_solver == "mumps"
+        assert o.lagged_blocks == (1,) and o.factor_nonzeros_only
+    assert Deployment._solver_options(SimpleNamespace(p=preset("quick", mumps_ordering="scotch")), beam,
+                                      wall=False).mumps_ordering == "scotch"
+    with pytest.raises(InputError, match="mumps_ordering must be one of"):
+        DeploymentParameters(mumps_ordering="nested")
+
+
+def test_the_contact_tangents_of_the_full_device_come_with_its_residual():
+    """With the deployment's tangent chunk every wire segment of the 2 x 72 device fits in one chunk, so the
+    Jacobian reuses the residual's contact records (ContactOptions.tangent_with_residual)."""
+    from types import SimpleNamespace
+
+    from contour_fenicsx.deploy.driver import Deployment
+
+    o = Deployment._contact_options(SimpleNamespace(p=preset("full")))
+    assert o.tangent_with_residual and o.tangent_chunk == PRESETS["full"].contact_tangent_chunk
+    assert o.geometric_tangent is False and o.exclusion_ramp_mm == PRESETS["full"].pole_contact_ramp_mm
+    from mpi4py import MPI
+
+    from meshes.braid import BraidParameters, build_braid_mesh
+
+    p = PRESETS["full"]
+    bm = build_braid_mesh(BraidParameters(wires_per_layer=p.wires_per_layer,
+                                          max_element_length_mm=p.max_element_length_mm,
+                                          proximal_zone_half_angle_deg=p.proximal_zone_half_angle_deg),
+                          comm=MPI.COMM_SELF, merge_hub=True, with_diagnostics=False)
+    assert 15000 < bm.mesh.topology.index_map(1).size_global < p.contact_tangent_chunk  # 19296 segments
+    with pytest.raises(InputError, match="contact_tangent_chunk"):
+        DeploymentParameters(contact_tangent_chunk=0)
 
 
 def test_overrides_and_bad_values_are_refused_with_the_name():

@@ -261,7 +261,8 @@ class Deployment:
 
     def _contact_options(self) -> ContactOptions:
         return ContactOptions(exclusion_ramp_mm=self.p.pole_contact_ramp_mm,
-                              geometric_tangent=self.p.contact_geometric_tangent)
+                              geometric_tangent=self.p.contact_geometric_tangent,
+                              tangent_chunk=self.p.contact_tangent_chunk)
 
     def _solver_options(self, beam, *, wall: bool):
         """Newton options of the coupled system (``wall``: the wall is its second unknown)."""
@@ -270,7 +271,8 @@ class Deployment:
                                    line_search=self.p.newton_line_search,
                                    stagnation_atol=self.p.newton_stagnation_atol_N, break_cycles=True,
                                    extra_iterations=self.p.newton_extra_iterations,
-                                   lagged_blocks=(1,) if wall and self.p.wall_tangent_per_step else ())
+                                   lagged_blocks=(1,) if wall and self.p.wall_tangent_per_step else (),
+                                   mumps_ordering=self.p.mumps_ordering)
 
     @staticmethod
     def _free_model_solvers(model) -> None:

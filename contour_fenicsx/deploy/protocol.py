@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, replace
 
 from contour_fenicsx.contact.laws import FRICTION_CASES
 from contour_fenicsx.errors import InputError
+from contour_fenicsx.solvers.nonlinear import MUMPS_ORDERINGS
 
 #: Inner radius of a 0.021" microcatheter (0.53 mm lumen).
 CATHETER_0021_RADIUS_MM = 0.2667
@@ -209,6 +210,27 @@ class DeploymentParameters:
             crimped vertex (:class:`~contour_fenicsx.deploy.grip.CatheterGrip`).
         grip_ramp_mm: Length before the catheter tip over which the grip
             fades out.
+        contact_tangent_chunk: Contact slaves per chunk of tangent
+            evaluation (``ContactOptions.tangent_chunk``). When every list
+            fits in one chunk, the residual's contact evaluation computes the
+            tangents too and the Jacobian of the same iterate reuses them
+            (``ContactOptions.tangent_with_residual``): one evaluation per
+            Newton iteration instead of two. The engine's default, 4096,
+            is below the 2 x 72 device's wire segments; with 65536 one
+            blooming step of it (15 Newton iterations, from the checkpoint of
+            ``runs/full-I-v2`` at t = 1.2575 s) spent 16.6 s instead of 25.2 s
+            in contact, with a peak of 2.0 GB (docs/deploy.md).
+        mumps_ordering: MUMPS's fill-reducing ordering of the coupled
+            Jacobian (``SolverOptions.mumps_ordering``). QAMD: its analysis is
+            cheap, and MUMPS analyses anew at most Newton iterations of a
+            contact problem. The ``full`` preset orders with METIS: on a
+            Jacobian of its blooming (125858 unknowns, 3.6e6 nonzeros; the
+            matrix of ``runs/full-I-v2`` at t = 1.2575 s, written out and
+            factorized on its own) QAMD's factors held 9.2e7 entries and took
+            2.6e11 flops, 7.0 s to factorize; METIS's 4.8e7 and 6.0e10 flops,
+            2.2 s, and 2.6 s with its analysis. On the 2 x 12 device (17642
+            unknowns) QAMD is the faster: 74 ms against 130 ms with the
+            analysis, which follows most factorizations (docs/deploy.md).
         output_every: Write the VTX series every this many accepted steps
             (and at the end of each stage).
     """
@@ -263,6 +285,8 @@ class DeploymentParameters:
     forced_step_below_s: float = 1e-3
     grip_stiffness_N_per_mm: float = 50.0
     grip_ramp_mm: float = 0.5
+    contact_tangent_chunk: int = 65536
+    mumps_ordering: str = "qamd"
     output_every: int = 10
 
     def __post_init__(self) -> None:
@@ -310,6 +334,11 @@ class DeploymentParameters:
             raise InputError("max_release_time_s must be at least release_time_s")
         if self.wall_edge_length_mm is not None and not (0.05 <= self.wall_edge_length_mm <= 2.0):
             raise InputError(f"wall_edge_length_mm must lie in [0.05, 2] mm, got {self.wall_edge_length_mm}")
+        if not (isinstance(self.contact_tangent_chunk, int) and not isinstance(self.contact_tangent_chunk, bool)
+                and self.contact_tangent_chunk >= 1):
+            raise InputError(f"contact_tangent_chunk must be an integer >= 1, got {self.contact_tangent_chunk!r}")
+        if self.mumps_ordering not in MUMPS_ORDERINGS:
+            raise InputError(f"mumps_ordering must be one of {', '.join(MUMPS_ORDERINGS)}, got {self.mumps_ordering!r}")
         if self.newton_line_search not in ("basic", "bt", "l2", "cp"):
             raise InputError(f"newton_line_search must be basic, bt, l2 or cp, got {self.newton_line_search!r}")
         if not (isinstance(self.newton_extra_iterations, int) and self.newton_extra_iterations >= 0):
@@ -339,7 +368,7 @@ PRESETS: dict[str, DeploymentParameters] = {
     # 1e-2 N stagnation acceptance; with both changes the approach took 2 steps (docs/deploy.md).
     "full": DeploymentParameters(preset="full", wires_per_layer=72, max_element_length_mm=0.3,
                                  catheter_radius_mm=CATHETER_0027_RADIUS_MM, catheter_penalty_scale=1.0,
-                                 newton_stagnation_atol_N=0.2),
+                                 newton_stagnation_atol_N=0.2, mumps_ordering="metis"),
 }
 
 
