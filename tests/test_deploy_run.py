@@ -173,6 +173,13 @@ def test_resuming_reproduces_the_approach_and_follows_the_rules(staged, capsys):
     with pytest.raises(InputError, match="release_height_mm"):
         _prepare_checkpoints(ck, preset("quick", **dict(base, release_height_mm=1.5)), resume=True, comm=comm)
     _prepare_checkpoints(ck, preset("quick", **dict(base, friction="r")), resume=True, comm=comm)
+    # so may the linear algebra's (no converged state changes), at any stage, with the physics checked still
+    for key, value in (("mumps_ordering", "metis"), ("contact_tangent_chunk", 512)):
+        _prepare_checkpoints(ck, preset("quick", **dict(base, friction="r", **{key: value})), resume=True, comm=comm)
+    with pytest.raises(InputError, match="release_height_mm: 1.0 there, 1.5 now\\); use"):
+        _prepare_checkpoints(ck, preset("quick", **dict(base, release_height_mm=1.5, mumps_ordering="amd")),
+                             resume=True, comm=comm)
+    _prepare_checkpoints(ck, preset("quick", **dict(base, friction="r")), resume=True, comm=comm)
     with pytest.raises(InputError, match="no checkpoints"):
         _prepare_checkpoints(root / "nothing", preset("quick", **base), resume=True, comm=comm)
     if comm.size == 1:  # through the command line (which aborts every rank on an error under MPI)

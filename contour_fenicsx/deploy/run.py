@@ -35,6 +35,10 @@ PARAMETERS_FILE = "parameters.json"
 RELEASE_ONLY = frozenset({"friction", "d1_damping_factor", "release_time_s", "max_release_time_s",
                           "release_max_step_fraction", "kinetic_energy_tol_mJ", "equilibrium_residual_tol_N",
                           "hub_release_time_s"})
+#: Parameters of the linear algebra alone (how the Newton systems are factorized, how the contact tangents are
+#: evaluated): they change no converged state beyond round-off, so a run may resume with other values at any
+#: stage (e.g. checkpoints written before these parameters existed).
+LINEAR_ALGEBRA_ONLY = frozenset({"mumps_ordering", "contact_tangent_chunk"})
 
 
 def parse_overrides(items: list[str]) -> dict:
@@ -94,14 +98,15 @@ def _prepare_checkpoints(folder: Path, params, *, resume: bool, comm) -> None:
                 old = json.loads(saved.read_text())
                 new = params.as_dict()
                 diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+                physics = [k for k in diff if k not in LINEAR_ALGEBRA_ONLY]
                 release_done = (folder / "release.json").is_file() or (folder / "release.partial.json").is_file()
-                if diff and (release_done or not set(diff) <= RELEASE_ONLY):
+                if physics and (release_done or not set(physics) <= RELEASE_ONLY):
                     error = (f"--resume: the checkpoints in {folder} were written with other parameters ("
-                             + ", ".join(f"{k}: {old.get(k)!r} there, {new.get(k)!r} now" for k in diff)
+                             + ", ".join(f"{k}: {old.get(k)!r} there, {new.get(k)!r} now" for k in physics)
                              + "); use the same options or start again without --resume"
                              + (" (parameters of the pole release alone may change while the release has "
                                 "no checkpoint, partial ones included: delete checkpoints/release.* to rerun it)"
-                                if set(diff) <= RELEASE_ONLY else ""))
+                                if set(physics) <= RELEASE_ONLY else ""))
                 elif diff:
                     atomic_write_json(saved, new)
         else:
