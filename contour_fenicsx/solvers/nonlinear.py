@@ -78,6 +78,13 @@ class Contribution(Protocol):
     # those into its matrix's pattern instead of rebuilding it from the whole :meth:`sparsity`.
 
 
+#: C compiler flags of the residual and Jacobian kernels (``jit_options`` of :class:`NonlinearSolver` may replace
+#: them): ``-O3`` instead of dolfinx's ``-O2``. Measured on the 2 x 12 deployment's forms (one rank, another run
+#: beside it): beam residual 5.5 -> 3.2 ms, beam Jacobian 7.8 -> 7.4 ms, wall residual 4.3 -> 2.7 ms per
+#: assembly, compile times alike. Without ``-march``: the cached kernels stay portable, and without FMA
+#: contraction the results are the same to the bit.
+JIT_OPTIONS = {"cffi_extra_compile_args": ["-O3", "-g0"]}
+
 #: MUMPS controls of every factorization here: null-pivot detection (ICNTL(24)), a workspace 200 %
 #: above MUMPS's estimate (ICNTL(14)), which parallel factorizations with delayed pivots can exceed, and
 #: METIS ordering (ICNTL(7) = 5), unless ``SolverOptions.mumps_ordering`` says otherwise.
@@ -277,7 +284,8 @@ class NonlinearSolver:
         contributions: Non-UFL terms, see :class:`Contribution`.
         options: Tolerances and linear solver.
         prefix: PETSc options prefix (unique per solver instance).
-        form_compiler_options, jit_options: Passed to dolfinx form compilation.
+        form_compiler_options, jit_options: Passed to dolfinx form compilation
+            (``jit_options`` over :data:`JIT_OPTIONS`).
         update_limiter: Optional ``f(y) -> factor``: called with every Newton
             update ``y`` (global vector; collective); a factor below 1 scales
             the update down (a trust region on the unknowns the caller knows
@@ -309,7 +317,7 @@ class NonlinearSolver:
             J = [[None if (Jij.empty() if hasattr(Jij, "empty") else False) else Jij for Jij in row] for row in J]
         self.comm = self.u[0].function_space.mesh.comm
         fco = form_compiler_options or {}
-        jo = jit_options or {}
+        jo = {**JIT_OPTIONS, **(jit_options or {})}
         self.F = dolfinx.fem.form(F, form_compiler_options=fco, jit_options=jo)
         self.J = dolfinx.fem.form(J, form_compiler_options=fco, jit_options=jo)
         self.bcs = list(bcs)
