@@ -26,6 +26,8 @@ def test_presets_and_their_catheters():
     # of its 144 packed wires (docs/deploy.md)
     assert PRESETS["full"].catheter_penalty_scale == 10 * PRESETS["quick"].catheter_penalty_scale
     assert PRESETS["full"].newton_stagnation_atol_N > 0.1 > PRESETS["quick"].newton_stagnation_atol_N
+    # and a stiffer wire-wire penalty, which keeps its packed legs off the penetration bound (docs/deploy.md)
+    assert PRESETS["full"].wire_wire_penalty_scale == pytest.approx(3 * PRESETS["quick"].wire_wire_penalty_scale)
     # the full device's Jacobian factorizes 2.7 times faster with METIS; the small one's analyses are cheaper with
     # QAMD (docs/deploy.md)
     assert PRESETS["full"].mumps_ordering == "metis"

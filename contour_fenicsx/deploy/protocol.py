@@ -78,7 +78,12 @@ class DeploymentParameters:
             Factors on the default penalties of docs/contact.md. Catheter
             x 0.1: with x 0.01 the wires near the hub pressed into the
             retracting catheter tip beyond the penetration bound 1 mm before
-            the end of a free-space retraction (2 x 4 braid).
+            the end of a free-space retraction (2 x 4 braid). Wire-wire
+            x 0.3 for the ``full`` preset: with x 0.1 the packed legs of a
+            two-rank run reached the bound (0.5 wire radii) at t = 1.2045 s
+            of the blooming and every step was cut; with x 0.3 the same run
+            passed it at 5.1e-3 mm and settled and approached in 65 instead of
+            157 Newton iterations (docs/deploy.md).
         max_penetration_wire_radii: Converged steps that penetrate deeper
             (in wire radii) are rejected and cut.
         axial_step_mm: Largest catheter tip or hub travel per step during
@@ -365,10 +370,12 @@ PRESETS: dict[str, DeploymentParameters] = {
     # The full device's nine rings of crimped legs press on the catheter together: with the catheter penalty x 0.1
     # the wire-catheter penetration crept to its bound (0.5 wire radii) in the settling and the approach's steps
     # fell to 1e-5 s; with x 1 Newton stalled at 0.1-0.17 N (contact states of the 144 packed wires), above the
-    # 1e-2 N stagnation acceptance; with both changes the approach took 2 steps (docs/deploy.md).
+    # 1e-2 N stagnation acceptance; with both changes the approach took 2 steps (docs/deploy.md). The wire-wire
+    # penalty x 0.3: with x 0.1 its packed legs reached the penetration bound in the blooming of a two-rank run.
     "full": DeploymentParameters(preset="full", wires_per_layer=72, max_element_length_mm=0.3,
                                  catheter_radius_mm=CATHETER_0027_RADIUS_MM, catheter_penalty_scale=1.0,
-                                 newton_stagnation_atol_N=0.2, mumps_ordering="metis"),
+                                 newton_stagnation_atol_N=0.2, mumps_ordering="metis",
+                                 wire_wire_penalty_scale=0.3),
 }
 
 
