@@ -80,6 +80,31 @@ def test_point_triangle_regions_match_sampling():
     assert seen == {0, 1, 2}
 
 
+def test_point_triangle_on_collinear_and_sliver_triangles_is_the_edge_distance():
+    # a collinear triangle (up to rounding) has no face: its distance is that
+    # of its nearest edge; the face solve of a rounding residue must not leak in
+    def seg(x, p, q):
+        e = q - p
+        t = np.clip((x - p) @ e / (e @ e), 0.0, 1.0)
+        return np.linalg.norm(x - p - t * e)
+
+    rng = np.random.default_rng(5)
+    worst = 0.0
+    for _ in range(500):
+        a, d = rng.normal(size=3), rng.normal(size=3)
+        s = rng.uniform(-2, 2, 3)
+        t0, t1, t2 = a + s[0] * d, a + s[1] * d, a + s[2] * d + rng.normal(size=3) * 1e-15
+        x = rng.normal(size=3) * 2
+        *_, d2 = K.point_triangle_closest(x, t0, t1, t2)
+        ref = min(seg(x, t0, t1), seg(x, t1, t2), seg(x, t2, t0))
+        worst = max(worst, abs(np.sqrt(d2) - ref))
+    assert worst < 1e-12
+    # slivers still take their face: a needle of width 1e-4 seen from above
+    t0, t1, t2 = np.zeros(3), np.array([1.0, 0, 0]), np.array([0.5, 1e-4, 0])
+    reg, *_, d2 = K.point_triangle_closest(np.array([0.5, 0.5e-4, 0.3]), t0, t1, t2)
+    assert reg == 0 and np.isclose(np.sqrt(d2), 0.3, rtol=1e-12)
+
+
 @pytest.mark.parametrize("cell", [0.05, 0.4, 5.0])
 def test_grid_broad_phase_finds_every_overlap_once(cell):
     rng = np.random.default_rng(2)

@@ -134,8 +134,15 @@ def point_triangle_closest(x, t0, t1, t2):
     a22 = e2x * e2x + e2y * e2y + e2z * e2z
     b1 = e1x * wx + e1y * wy + e1z * wz
     b2 = e2x * wx + e2y * wy + e2z * wz
-    det = a11 * a22 - a12 * a12
-    if det > 1e-300:
+    # Gram determinant |e1 x e2|^2, from the cross product: a11 a22 - a12^2
+    # cancels for slivers and can leave a positive residue of rounding on a
+    # collinear triangle, whose face solve would then be garbage. A triangle
+    # whose angle at t0 has sin^2 below 1e-12 is measured by its edges.
+    cx = e1y * e2z - e1z * e2y
+    cy = e1z * e2x - e1x * e2z
+    cz = e1x * e2y - e1y * e2x
+    det = cx * cx + cy * cy + cz * cz
+    if det > 1e-12 * a11 * a22:
         u = (a22 * b1 - a12 * b2) / det
         v = (a11 * b2 - a12 * b1) / det
         if u >= 0.0 and v >= 0.0 and u + v <= 1.0:
