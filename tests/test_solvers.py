@@ -609,6 +609,11 @@ def test_nonzero_copy_drops_zeros_and_round_off_and_rebuilds_only_for_new_entrie
     A.mult(x, ya)
     P.mult(x, yp)
     assert np.allclose(ya.getArray(), yp.getArray())
+    fill(-7.0, 0.0)  # new values on the same pattern: copied without a rebuild
+    assert not c.update(A) and entries(P) == n_kept + comm.size
+    A.mult(x, ya)
+    P.mult(x, yp)
+    assert np.allclose(ya.getArray(), yp.getArray())
     fill(0.0, 0.0)  # gone again: it stays in the pattern (no rebuild), with value 0
     assert not c.update(A) and entries(P) == n_kept + comm.size
     assert P.getValue(r0 + 2, far) == 0.0 if P.getOwnershipRange()[0] <= r0 + 2 < P.getOwnershipRange()[1] else True

@@ -31,3 +31,31 @@ def kept_entries(indptr, data, diag, drop_tol, keep):
             if kk and have and not keep[k]:
                 outside = True
     return kept, outside
+
+
+@numba.njit(cache=True)
+def gather_kept(indptr, data, diag, drop_tol, keep, out):
+    """Copy the entries of ``data`` marked in ``keep`` to ``out``, in order; True when one outside is to be kept.
+
+    "To be kept" is :func:`kept_entries`'s test (the diagonal, or above ``drop_tol``
+    times the row's largest magnitude); ``out`` holds ``count_nonzero(keep)`` values.
+    One pass over the entries, for the updates that keep the pattern.
+    """
+    n_rows = len(indptr) - 1
+    j = 0
+    outside = False
+    for r in range(n_rows):
+        lo, hi = indptr[r], indptr[r + 1]
+        big = 0.0
+        for k in range(lo, hi):
+            a = abs(data[k])
+            if a > big:
+                big = a
+        lim = drop_tol * big
+        for k in range(lo, hi):
+            if keep[k]:
+                out[j] = data[k]
+                j += 1
+            elif diag[k] or abs(data[k]) > lim:
+                outside = True
+    return outside

@@ -18,7 +18,7 @@ import numpy as np
 import dolfinx.fem.petsc
 from petsc4py import PETSc
 
-from contour_fenicsx.solvers._sparsity_kernels import kept_entries
+from contour_fenicsx.solvers._sparsity_kernels import gather_kept, kept_entries
 
 
 def sorted_unique(a: np.ndarray) -> np.ndarray:
@@ -232,40 +232,42 @@ class NonzeroCopy:
         return self.P
 
     def update(self, A: PETSc.Mat) -> bool:
-        """Copy ``A``'s entries into :attr:`P` (collective); True when the pattern of ``P`` was rebuilt."""
+        """Copy ``A``'s entries into :attr:`P` (collective); True when the pattern of ``P`` was rebuilt.
+
+        ``P`` is filled in coordinate form (``setPreallocationCOO`` at a rebuild, ``setValuesCOO``
+        after): a copy that keeps its pattern is one pass over ``A``'s entries and one copy in
+        PETSc, not a ``MatSetValues`` per row. ``A``'s own pattern is taken to be the one of the
+        last update while its row pointers are: whoever re-preallocates ``A`` calls
+        :meth:`invalidate` (a grown pattern changes the row pointers anyway).
+        """
         from mpi4py import MPI
 
         indptr, indices, data = A.getValuesCSR()
         n_rows = len(indptr) - 1
-        same_source = (self._source is not None and np.array_equal(self._source[0], indptr)
-                       and np.array_equal(self._source[1], indices))
+        same_source = (self._source is not None and len(self._source[1]) == len(indices)
+                       and np.array_equal(self._source[0], indptr))
         if not same_source:
             self._rows = np.repeat(np.arange(n_rows), np.diff(indptr))
             self._diag = indices == self._rows + A.getOwnershipRange()[0]
             self._source = (indptr.copy(), indices.copy())
             self._keep = None
-        kept, rebuild_here = kept_entries(indptr, data, self._diag, self.drop_tol,
-                                          self._keep if self._keep is not None else np.zeros(0, dtype=bool))
-        if self.comm.allreduce(bool(rebuild_here), op=MPI.LOR):
-            keep = kept if self._keep is None else (kept | self._keep)
-            if np.count_nonzero(keep) > self.grow_limit * np.count_nonzero(kept):
-                keep = kept
-            self._keep = keep
-            self._take = np.flatnonzero(keep)
-            ptr = np.zeros(n_rows + 1, dtype=PETSc.IntType)
-            ptr[1:] = np.cumsum(np.bincount(self._rows[keep], minlength=n_rows))
-            self._ptr = ptr
-            self._cols = indices[keep].astype(PETSc.IntType)
-            self._rowmap = np.arange(n_rows, dtype=PETSc.IntType) + A.getOwnershipRange()[0]
-            self.P.setPreallocationCSR((ptr, self._cols, data[keep]))
-            self.P.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
-            self.P.assemble()
-            self.rebuilds += 1
-            return True
-        self.P.setValuesIJV(self._ptr, self._cols, data[self._take], addv=PETSc.InsertMode.INSERT_VALUES,
-                            rowmap=self._rowmap)
-        self.P.assemble()
-        return False
+        outside = (self._keep is None
+                   or gather_kept(indptr, data, self._diag, self.drop_tol, self._keep, self._values))
+        if not self.comm.allreduce(bool(outside), op=MPI.LOR):
+            self.P.setValuesCOO(self._values, addv=PETSc.InsertMode.INSERT_VALUES)
+            return False
+        kept, _ = kept_entries(indptr, data, self._diag, self.drop_tol, np.zeros(0, dtype=bool))
+        keep = kept if self._keep is None else (kept | self._keep)
+        if np.count_nonzero(keep) > self.grow_limit * np.count_nonzero(kept):
+            keep = kept
+        self._keep = keep
+        take = np.flatnonzero(keep)
+        rows = (self._rows[take] + A.getOwnershipRange()[0]).astype(PETSc.IntType)
+        self.P.setPreallocationCOO(rows, indices[take].astype(PETSc.IntType))
+        self._values = data[take]
+        self.P.setValuesCOO(self._values, addv=PETSc.InsertMode.INSERT_VALUES)
+        self.rebuilds += 1
+        return True
 
     def destroy(self) -> None:
         """Free the copy."""
