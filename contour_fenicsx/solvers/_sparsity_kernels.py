@@ -6,6 +6,17 @@ import numba
 import numpy as np
 
 
+@numba.njit(cache=True, inline="always")
+def _drop_limit(data, lo, hi, drop_tol):
+    """``drop_tol`` times the largest magnitude among ``data[lo:hi]`` (one row)."""
+    big = 0.0
+    for k in range(lo, hi):
+        a = abs(data[k])
+        if a > big:
+            big = a
+    return drop_tol * big
+
+
 @numba.njit(cache=True)
 def kept_entries(indptr, data, diag, drop_tol, keep):
     """Entries to keep (the diagonal, and those above ``drop_tol`` times their row's largest magnitude).
@@ -19,12 +30,7 @@ def kept_entries(indptr, data, diag, drop_tol, keep):
     outside = not have
     for r in range(n_rows):
         lo, hi = indptr[r], indptr[r + 1]
-        big = 0.0
-        for k in range(lo, hi):
-            a = abs(data[k])
-            if a > big:
-                big = a
-        lim = drop_tol * big
+        lim = _drop_limit(data, lo, hi, drop_tol)
         for k in range(lo, hi):
             kk = diag[k] or abs(data[k]) > lim
             kept[k] = kk
@@ -46,12 +52,7 @@ def gather_kept(indptr, data, diag, drop_tol, keep, out):
     outside = False
     for r in range(n_rows):
         lo, hi = indptr[r], indptr[r + 1]
-        big = 0.0
-        for k in range(lo, hi):
-            a = abs(data[k])
-            if a > big:
-                big = a
-        lim = drop_tol * big
+        lim = _drop_limit(data, lo, hi, drop_tol)
         for k in range(lo, hi):
             if keep[k]:
                 out[j] = data[k]
