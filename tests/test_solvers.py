@@ -664,6 +664,54 @@ def test_lagged_rows_are_reused_within_a_solve_and_the_solution_is_the_same(comm
     assert r2.converged and mod.lagged_reuses == n + max(r2.iterations - 1, 0)
 
 
+class _GrowingSprings(_Springs):
+    """:class:`_Springs` that gains its second spring at the ``at``-th ``prepare`` (inside a solve)."""
+
+    def __init__(self, *a, at, **kw):
+        super().__init__(*a, **kw)
+        self.at, self.calls = at, 0
+
+    def prepare(self):
+        self.calls += 1
+        if self.calls == self.at:
+            self.add_spring()
+        super().prepare()
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("reset", [False, True])
+def test_lagged_rows_survive_a_pattern_that_grows_inside_a_solve(comm, reset):
+    """Bar 1 (linear) lagged: a spring added between two Newton iterations grows the pattern in place and
+    the solve goes on with the lagged rows of its first Jacobian, to the iterates of a solve without
+    lagging; a pattern rebuilt from the whole (``reset``) assembles them once more."""
+    runs = []
+    for lagged in ((), (1,)):
+        (V0, V1), (u0, u1), (v0, v1), bcs = _bar_pair(comm, 6, 5)
+        F0 = (1 + u0**2) * ufl.inner(ufl.grad(u0), ufl.grad(v0)) * ufl.dx - v0 * ufl.dx
+        F1 = ufl.inner(ufl.grad(u1), ufl.grad(v1)) * ufl.dx
+        J = [[ufl.derivative(F0, u0), None], [None, ufl.derivative(F1, u1)]]
+        lay = BlockLayout([V0, V1])
+        g = [comm.allreduce(lay.global_index[k][i] if i is not None else -1, op=MPI.MAX)
+             for k, i in ((0, _owned_dof_near(V0, [1.0, 0, 0])), (1, _owned_dof_near(V1, [2.0, 0, 0])),
+                          (0, _owned_dof_near(V0, [0.5, 0, 0])), (1, _owned_dof_near(V1, [2.6, 0, 0])))]
+        springs = _GrowingSprings(2.0, [(g[0], g[1]), (g[2], g[3])], reset=reset, at=3)
+        solver = NonlinearSolver([F0, F1], [u0, u1], J=J, bcs=bcs, contributions=[springs],
+                                 options=SolverOptions(atol=1e-12, linear_solver="mumps", factor_nonzeros_only=True,
+                                                       lagged_blocks=lagged),
+                                 prefix=f"t_lgrow{int(reset)}{len(lagged)}_")
+        r = solver.solve()
+        assert r.converged and solver.pattern_updates == 1 and springs.n == 2
+        runs.append((r, [ui.x.array.copy() for ui in (u0, u1)], solver.lagged_reuses))
+        solver.destroy()
+    (r_full, u_full, _), (r_lag, u_lag, reuses) = runs
+    assert r_lag.iterations == r_full.iterations >= 3
+    np.testing.assert_allclose(r_lag.residual_norms, r_full.residual_norms, rtol=1e-10, atol=1e-14)
+    for a, b in zip(u_full, u_lag):
+        np.testing.assert_allclose(b, a, rtol=1e-10, atol=1e-14)
+    # every Jacobian after the first reused the rows, but the one right after a rebuild from the whole
+    assert reuses == r_lag.iterations - 1 - int(reset)
+
+
 def test_lagged_blocks_are_checked():
     from contour_fenicsx.errors import InputError
 

@@ -498,7 +498,7 @@ class NonlinearSolver:
             if self.comm.allreduce(added is not None, op=MPI.LAND):
                 self._pattern_versions = versions
                 self._extended.grow(self.A, added)
-                self._pattern_changed()
+                self._pattern_changed(grown=True)
                 return
         extra = []
         for c in self.contributions:
@@ -550,11 +550,17 @@ class NonlinearSolver:
             added.append(grown)
         return added
 
-    def _pattern_changed(self) -> None:
-        """After the matrix was re-preallocated in place: a new factorization, lagged rows and nonzero copy."""
+    def _pattern_changed(self, *, grown: bool = False) -> None:
+        """After the matrix was re-preallocated in place: a new factorization and nonzero copy.
+
+        The lagged rows' entries stay valid in a pattern that only ``grown`` (their positions are all
+        still there), so the solve keeps reusing those of its first Jacobian; a pattern rebuilt from the
+        whole may have lost some of their (zero) contact positions, so they are assembled again.
+        """
         self.snes.getKSP().getPC().reset()
         self.pattern_updates += 1
-        self._lag_store = None
+        if not grown:
+            self._lag_store = None
         if self._nonzero is not None:
             self._nonzero.invalidate()
 
