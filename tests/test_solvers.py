@@ -464,6 +464,23 @@ class _Springs:
                 A.setValues([ga, gb], [ga, gb], [[k, -k], [-k, k]], addv=PETSc.InsertMode.ADD)
 
 
+def _two_bars_with_springs(comm, kind, prefix, *, lagged_blocks=(), **spring_options):
+    """The two bars of :func:`_two_bars` joined by springs of ``kind`` (a :class:`_Springs`) at two dof pairs."""
+    (V0, V1), (u0, u1), (v0, v1), bcs = _bar_pair(comm, 6, 5)
+    F0 = (1 + u0**2) * ufl.inner(ufl.grad(u0), ufl.grad(v0)) * ufl.dx - v0 * ufl.dx
+    F1 = ufl.inner(ufl.grad(u1), ufl.grad(v1)) * ufl.dx
+    J = [[ufl.derivative(F0, u0), None], [None, ufl.derivative(F1, u1)]]
+    lay = BlockLayout([V0, V1])
+    g = [comm.allreduce(lay.global_index[k][i] if i is not None else -1, op=MPI.MAX)
+         for k, i in ((0, _owned_dof_near(V0, [1.0, 0, 0])), (1, _owned_dof_near(V1, [2.0, 0, 0])),
+                      (0, _owned_dof_near(V0, [0.5, 0, 0])), (1, _owned_dof_near(V1, [2.6, 0, 0])))]
+    springs = kind(2.0, [(g[0], g[1]), (g[2], g[3])], **spring_options)
+    solver = NonlinearSolver([F0, F1], [u0, u1], J=J, bcs=bcs, contributions=[springs],
+                             options=SolverOptions(atol=1e-12, linear_solver="mumps", factor_nonzeros_only=True,
+                                                   lagged_blocks=lagged_blocks), prefix=prefix)
+    return solver, springs, (u0, u1)
+
+
 @pytest.mark.mpi
 def test_a_grown_contribution_pattern_is_merged_in_and_equals_the_rebuilt_one(comm):
     """A contribution's pattern that grows between solves (new springs, as new contact candidates) is merged
@@ -473,18 +490,7 @@ def test_a_grown_contribution_pattern_is_merged_in_and_equals_the_rebuilt_one(co
 
     runs = {}
     for reset in (False, True):
-        (V0, V1), (u0, u1), (v0, v1), bcs = _bar_pair(comm, 6, 5)
-        F0 = (1 + u0**2) * ufl.inner(ufl.grad(u0), ufl.grad(v0)) * ufl.dx - v0 * ufl.dx
-        F1 = ufl.inner(ufl.grad(u1), ufl.grad(v1)) * ufl.dx
-        J = [[ufl.derivative(F0, u0), None], [None, ufl.derivative(F1, u1)]]
-        lay = BlockLayout([V0, V1])
-        g = [comm.allreduce(lay.global_index[k][i] if i is not None else -1, op=MPI.MAX)
-             for k, i in ((0, _owned_dof_near(V0, [1.0, 0, 0])), (1, _owned_dof_near(V1, [2.0, 0, 0])),
-                          (0, _owned_dof_near(V0, [0.5, 0, 0])), (1, _owned_dof_near(V1, [2.6, 0, 0])))]
-        springs = _Springs(2.0, [(g[0], g[1]), (g[2], g[3])], reset=reset)
-        solver = NonlinearSolver([F0, F1], [u0, u1], J=J, bcs=bcs, contributions=[springs],
-                                 options=SolverOptions(atol=1e-12, linear_solver="mumps", factor_nonzeros_only=True),
-                                 prefix=f"t_grow{int(reset)}_")
+        solver, springs, (u0, u1) = _two_bars_with_springs(comm, _Springs, f"t_grow{int(reset)}_", reset=reset)
         calls = []
         for name in ("grow", "update"):
             setattr(solver._extended, name, (lambda f, n: lambda *a: (calls.append(n), f(*a))[1])(
@@ -686,19 +692,8 @@ def test_lagged_rows_survive_a_pattern_that_grows_inside_a_solve(comm, reset):
     lagging; a pattern rebuilt from the whole (``reset``) assembles them once more."""
     runs = []
     for lagged in ((), (1,)):
-        (V0, V1), (u0, u1), (v0, v1), bcs = _bar_pair(comm, 6, 5)
-        F0 = (1 + u0**2) * ufl.inner(ufl.grad(u0), ufl.grad(v0)) * ufl.dx - v0 * ufl.dx
-        F1 = ufl.inner(ufl.grad(u1), ufl.grad(v1)) * ufl.dx
-        J = [[ufl.derivative(F0, u0), None], [None, ufl.derivative(F1, u1)]]
-        lay = BlockLayout([V0, V1])
-        g = [comm.allreduce(lay.global_index[k][i] if i is not None else -1, op=MPI.MAX)
-             for k, i in ((0, _owned_dof_near(V0, [1.0, 0, 0])), (1, _owned_dof_near(V1, [2.0, 0, 0])),
-                          (0, _owned_dof_near(V0, [0.5, 0, 0])), (1, _owned_dof_near(V1, [2.6, 0, 0])))]
-        springs = _GrowingSprings(2.0, [(g[0], g[1]), (g[2], g[3])], reset=reset, at=3)
-        solver = NonlinearSolver([F0, F1], [u0, u1], J=J, bcs=bcs, contributions=[springs],
-                                 options=SolverOptions(atol=1e-12, linear_solver="mumps", factor_nonzeros_only=True,
-                                                       lagged_blocks=lagged),
-                                 prefix=f"t_lgrow{int(reset)}{len(lagged)}_")
+        solver, springs, (u0, u1) = _two_bars_with_springs(comm, _GrowingSprings, f"t_lgrow{int(reset)}{len(lagged)}_",
+                                                           reset=reset, at=3, lagged_blocks=lagged)
         r = solver.solve()
         assert r.converged and solver.pattern_updates == 1 and springs.n == 2
         runs.append((r, [ui.x.array.copy() for ui in (u0, u1)], solver.lagged_reuses))
