@@ -54,6 +54,7 @@ def main() -> None:
                     help="import this crimped state instead of crimping (deploy --crimped-state); its crimp's "
                          "record (steps, Newton iterations, wall time) comes with it")
     args = ap.parse_args()
+    commit = git_commit()  # before the run: HEAD may move while it goes on
     if args.max_wall_time is not None and args.work is None:
         ap.error("--max-wall-time needs --work (the stopped run must be kept to be resumed)")
     comm = MPI.COMM_WORLD
@@ -92,7 +93,7 @@ def main() -> None:
         wall = time.perf_counter() - tic
         metrics = json.loads((folder / "run" / "metrics.json").read_text()) if code == 0 else None
         peak_mb = comm.allreduce(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, op=MPI.MAX)
-        this = {"commit": git_commit(), "exit_code": code, "wall_time_s": wall, "peak_rss_mb_per_rank": peak_mb,
+        this = {"commit": commit, "exit_code": code, "wall_time_s": wall, "peak_rss_mb_per_rank": peak_mb,
                 "resumed": "--resume" in cmd}
         runs = [this]
         if args.work is not None:  # the earlier sittings of this run come first
@@ -102,7 +103,7 @@ def main() -> None:
                 log.write_text(json.dumps(runs, indent=1))
     shown = [c for c in cmd if not c.startswith(str(folder)) and c != "--resume"
              and not (args.crimped_state is not None and c == str(args.crimped_state.resolve()))]
-    doc = {"benchmark": "bench_deploy", "commit": git_commit(), "ranks": comm.size, "machine": platform.processor(),
+    doc = {"benchmark": "bench_deploy", "commit": commit, "ranks": comm.size, "machine": platform.processor(),
            "command": "contour-fenicsx " + " ".join(shown), "complete": code == 0,
            "exit_code": code, "wall_time_s": sum(r["wall_time_s"] for r in runs),
            "peak_rss_mb_per_rank": max(r["peak_rss_mb_per_rank"] for r in runs), "invocations": runs,

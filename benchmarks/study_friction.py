@@ -62,6 +62,7 @@ def main() -> None:
     ap.add_argument("--work", type=Path, required=True, help="folder of the runs (kept; the study resumes from it)")
     ap.add_argument("--out", type=Path, required=True, help="JSON file of the study")
     args = ap.parse_args()
+    commit = git_commit()  # before the run: HEAD may move while it goes on
     comm = MPI.COMM_WORLD
     work = args.work.resolve()
     if comm.rank == 0:
@@ -117,7 +118,7 @@ def main() -> None:
                      mc["hub_height_above_neck_mm"], mc["in_equilibrium"])), flush=True)
 
     if comm.rank == 0:
-        result = {"study": "friction", "commit": git_commit(), "ranks": comm.size, "machine": platform.node(),
+        result = {"study": "friction", "commit": commit, "ranks": comm.size, "machine": platform.node(),
                   "anatomy": args.anatomy, "preset": args.preset, "n_wires": m["n_wires"], "settings": args.set, "blooming": blooming, "cases": cases}
         args.out.parent.mkdir(parents=True, exist_ok=True)
         tmp = args.out.with_suffix(".tmp")

@@ -111,6 +111,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, required=True, help="JSON file of the study")
     ap.add_argument("--plot", type=Path, default=None, help="PNG of the contact area and pole histories")
     args = ap.parse_args()
+    commit = git_commit()  # before the run: HEAD may move while it goes on
     if len(set(args.heights)) != len(args.heights):
         raise SystemExit("study_release_height: --heights has repeated values")
     comm = MPI.COMM_WORLD
@@ -167,7 +168,7 @@ def main() -> None:
                      m["in_equilibrium"])), flush=True)
 
     if comm.rank == 0:
-        result = {"study": "release_height", "commit": git_commit(), "ranks": comm.size, "machine": platform.node(),
+        result = {"study": "release_height", "commit": commit, "ranks": comm.size, "machine": platform.node(),
                   "anatomy": args.anatomy, "preset": args.preset, "n_wires": n_wires, "friction": args.friction,
                   "settings": args.set, "heights": heights}
         args.out.parent.mkdir(parents=True, exist_ok=True)
