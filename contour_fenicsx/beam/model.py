@@ -42,7 +42,8 @@ from contour_fenicsx.errors import ConvergenceError, InputError
 from contour_fenicsx.forms import beam as fb
 from contour_fenicsx.forms.dynamics import newmark_acceleration, newmark_update, newmark_velocity
 from contour_fenicsx.log import get_logger
-from contour_fenicsx.solvers import AdaptiveStepper, NonlinearSolver, SolveReport, SolverOptions, StepperOptions
+from contour_fenicsx.solvers import (JIT_WAIT, AdaptiveStepper, NonlinearSolver, SolveReport, SolverOptions,
+                                     StepperOptions)
 
 Amplitude = Callable[[float], float]
 VertexSelection = int | Callable[[np.ndarray], np.ndarray] | np.ndarray
@@ -960,8 +961,8 @@ class BeamModel:
         mass = (self._rhoA * ufl.dot(da, du)
                 + ufl.dot(dth, LnM * fb._apply(self._rhoJ, LnM.T * dal))) * self.dx_inertia
         if getattr(self, "_mass_form", None) is None:
-            self._mass_form = dolfinx.fem.form(mass)
-            self._static_res_form = dolfinx.fem.form(self.forms("static")[0])
+            self._mass_form = dolfinx.fem.form(mass, jit_options=JIT_WAIT)
+            self._static_res_form = dolfinx.fem.form(self.forms("static")[0], jit_options=JIT_WAIT)
         A = dolfinx.fem.petsc.assemble_matrix(self._mass_form, bcs=self.bcs, diag=1.0)
         A.assemble()
         b = dolfinx.fem.petsc.assemble_vector(self._static_res_form)
@@ -993,7 +994,7 @@ class BeamModel:
     def strain_energy(self) -> float:
         """Strain energy (N mm) of the current state, summed over ranks."""
         if self._energy_form is None:
-            self._energy_form = dolfinx.fem.form(self.strain_energy_density() * self.dx)
+            self._energy_form = dolfinx.fem.form(self.strain_energy_density() * self.dx, jit_options=JIT_WAIT)
         local = dolfinx.fem.assemble_scalar(self._energy_form)
         return self.comm.allreduce(local, op=MPI.SUM)
 
@@ -1012,14 +1013,15 @@ class BeamModel:
             if getattr(self, "_kinetic_form_v", None) is None:
                 self._v_other = dolfinx.fem.Function(self.V, name="velocity")
                 v = vec3(self._v_other)
-                self._kinetic_form_v = dolfinx.fem.form(0.5 * self._rhoA * ufl.dot(v, v) * self.dx_inertia)
+                self._kinetic_form_v = dolfinx.fem.form(0.5 * self._rhoA * ufl.dot(v, v) * self.dx_inertia,
+                                                         jit_options=JIT_WAIT)
             a = self._v_other.x.array.reshape(-1, 6)
             a[:, :3] = translation_velocity
             a[:, 3:] = 0.0
             return self.comm.allreduce(dolfinx.fem.assemble_scalar(self._kinetic_form_v), op=MPI.SUM)
         if getattr(self, "_kinetic_form", None) is None:
             dens = fb.kinetic_energy_density(vec3(self.v_n), self._rhoA, self.W_n.function, self._rhoJ)
-            self._kinetic_form = dolfinx.fem.form(dens * self.dx_inertia)
+            self._kinetic_form = dolfinx.fem.form(dens * self.dx_inertia, jit_options=JIT_WAIT)
         return self.comm.allreduce(dolfinx.fem.assemble_scalar(self._kinetic_form), op=MPI.SUM)
 
     def stress_resultants(self) -> tuple[np.ndarray, np.ndarray]:
@@ -1039,7 +1041,7 @@ class BeamModel:
         F, _ = self.forms(mode)
         key = f"_res_form_{mode or self.mode}"
         if getattr(self, key, None) is None:
-            setattr(self, key, dolfinx.fem.form(F))
+            setattr(self, key, dolfinx.fem.form(F, jit_options=JIT_WAIT))
         prepared = self.t
         self._update_loads(prepared)
         b = dolfinx.fem.assemble_vector(getattr(self, key))

@@ -40,7 +40,7 @@ from contour_fenicsx.contact.reference_models import (
 )
 from contour_fenicsx.errors import ConvergenceError, InputError
 from contour_fenicsx.materials import NitinolParameters
-from contour_fenicsx.solvers import AdaptiveStepper, NonlinearSolver, SolverOptions, StepperOptions
+from contour_fenicsx.solvers import JIT_WAIT, AdaptiveStepper, NonlinearSolver, SolverOptions, StepperOptions
 from contour_fenicsx.verify import Option, make_result, register
 
 
@@ -561,10 +561,11 @@ def run_bounce(*, comm, velocity: float = 100.0, steps_per_contact: int = 80) ->
     solver = NonlinearSolver(F, u, contributions=[contact],
                              options=SolverOptions(atol=1e-14, rtol=1e-11, max_iterations=25),
                              prefix="verify_bounce_")
-    e_kin_form = dolfinx.fem.form(0.5 * rhoA * ufl.dot(v_n, v_n) * dxm)
+    e_kin_form = dolfinx.fem.form(0.5 * rhoA * ufl.dot(v_n, v_n) * dxm, jit_options=JIT_WAIT)
     t_ = ufl.as_vector([1.0, 0.0, 0.0])  # reference tangent of the straight wire
     e_str_form = dolfinx.fem.form(
-        0.5 * EA * (0.5 * (ufl.dot(t_ + ufl.grad(u_n) * t_, t_ + ufl.grad(u_n) * t_) - 1.0)) ** 2 * dxm)
+        0.5 * EA * (0.5 * (ufl.dot(t_ + ufl.grad(u_n) * t_, t_ + ufl.grad(u_n) * t_) - 1.0)) ** 2 * dxm,
+        jit_options=JIT_WAIT)
 
     def energy(st) -> tuple[float, float, float]:
         ek = comm.allreduce(dolfinx.fem.assemble_scalar(e_kin_form), op=MPI.SUM)

@@ -5,12 +5,13 @@ inputs; they know nothing of beams, walls or braids.
 """
 
 from contour_fenicsx.solvers.layout import BlockLayout
-from contour_fenicsx.solvers.nonlinear import Contribution, NonlinearSolver, SolveReport, SolverOptions
+from contour_fenicsx.solvers.nonlinear import JIT_WAIT, Contribution, NonlinearSolver, SolveReport, SolverOptions
 from contour_fenicsx.solvers.stepping import AdaptiveStepper, StepperOptions, StepRecord
 
 __all__ = [
     "AdaptiveStepper",
     "BlockLayout",
+    "JIT_WAIT",
     "Contribution",
     "NonlinearSolver",
     "SolveReport",

@@ -83,7 +83,13 @@ class Contribution(Protocol):
 #: beside it): beam residual 5.5 -> 3.2 ms, beam Jacobian 7.8 -> 7.4 ms, wall residual 4.3 -> 2.7 ms per
 #: assembly, compile times alike. Without ``-march``: the cached kernels stay portable, and without FMA
 #: contraction the results are the same to the bit.
-JIT_OPTIONS = {"cffi_extra_compile_args": ["-O3", "-g0"]}
+#: Seconds a process waits for another one compiling the same form (dolfinx waits 10 s, then fails: two runs
+#: started together on an empty JIT cache stopped with "JIT compilation timed out" while the other one
+#: compiled the beam forms at -O3). Every form of the package compiles with it (:data:`JIT_WAIT`).
+JIT_TIMEOUT_S = 900
+#: ``jit_options`` of the package's auxiliary forms (energies, masses): dolfinx's flags, the longer wait.
+JIT_WAIT = {"timeout": JIT_TIMEOUT_S}
+JIT_OPTIONS = {"cffi_extra_compile_args": ["-O3", "-g0"], **JIT_WAIT}
 
 #: MUMPS controls of every factorization here: null-pivot detection (ICNTL(24)), a workspace 200 %
 #: above MUMPS's estimate (ICNTL(14)), which parallel factorizations with delayed pivots can exceed, and

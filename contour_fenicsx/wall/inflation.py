@@ -27,7 +27,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from contour_fenicsx.errors import ConvergenceError
-from contour_fenicsx.solvers.nonlinear import MUMPS_ICNTL
+from contour_fenicsx.solvers.nonlinear import JIT_WAIT, MUMPS_ICNTL
 from contour_fenicsx.wall.model import WallModel
 
 
@@ -64,10 +64,10 @@ class VolumeControl:
 
     def __post_init__(self) -> None:
         m = self.model
-        self._F = dolfinx.fem.form(m.F_static)
-        self._J = dolfinx.fem.form(m.J_static)
-        self._f = dolfinx.fem.form(m.F_pressure_unit)
-        self._V = dolfinx.fem.form(self.volume_form)
+        self._F = dolfinx.fem.form(m.F_static, jit_options=JIT_WAIT)
+        self._J = dolfinx.fem.form(m.J_static, jit_options=JIT_WAIT)
+        self._f = dolfinx.fem.form(m.F_pressure_unit, jit_options=JIT_WAIT)
+        self._V = dolfinx.fem.form(self.volume_form, jit_options=JIT_WAIT)
         self._A = dolfinx.fem.petsc.create_matrix(self._J)
         self._R = dolfinx.fem.petsc.create_vector(m.W)
         self._fv = dolfinx.fem.petsc.create_vector(m.W)

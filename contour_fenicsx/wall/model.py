@@ -55,7 +55,7 @@ from contour_fenicsx.forms.wall import (
     membrane_energy,
 )
 from contour_fenicsx.materials import YeohWallParameters
-from contour_fenicsx.solvers import NonlinearSolver, SolveReport, SolverOptions
+from contour_fenicsx.solvers import JIT_WAIT, NonlinearSolver, SolveReport, SolverOptions
 from contour_fenicsx.tags import OUTLET_BASE
 from contour_fenicsx.wall.mesh_checks import check_wall_mesh, vertex_geometry_nodes
 
@@ -628,7 +628,7 @@ class WallModel:
         if not hasattr(self, "_scalar_forms"):
             self._scalar_forms = {}
         if key not in self._scalar_forms:
-            self._scalar_forms[key] = dolfinx.fem.form(form)
+            self._scalar_forms[key] = dolfinx.fem.form(form, jit_options=JIT_WAIT)
         return self.comm.allreduce(dolfinx.fem.assemble_scalar(self._scalar_forms[key]), op=MPI.SUM)
 
     def strain_energy(self) -> float:
@@ -656,7 +656,7 @@ class WallModel:
         """
         self.update_thickness_stretch()
         if getattr(self, "_F_static_compiled", None) is None:
-            self._F_static_compiled = dolfinx.fem.form(self.F_static)
+            self._F_static_compiled = dolfinx.fem.form(self.F_static, jit_options=JIT_WAIT)
         b = dolfinx.fem.petsc.assemble_vector(self._F_static_compiled)
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         out = b.array_r.copy()
