@@ -120,6 +120,8 @@ def test_the_stages_up_to_the_approach_write_their_outputs_and_checkpoints(stage
     assert 0 < x["points_beyond_outlets"] < x["n_points"] and x["points_outside_lumen"] == 0
     assert m["A_contact_final_mm2"] == 0.0
     assert m["max_penetration_mm"] < 0.5 * 0.015
+    # nothing touched the wall: it was frozen from the settling's second step attempt on (freeze_idle_wall)
+    assert m["wall_thaws"] == 0 and m["wall_frozen_steps"] >= m["stages"]["approach"]["steps"] > 0
     # the crimped wires (within the 0.27 mm catheter lumen, on the neck axis) are about 1.0 mm from the rim
     # of the 1.5 mm tube all round: no rim contact, and the gap says how far
     g = m["rim_gap_mm"]

@@ -10,7 +10,7 @@ import pytest
 from contour_fenicsx.beam.model import BeamModel, NewmarkParameters, RayleighDamping
 from contour_fenicsx.beam.sections import BeamSection
 from contour_fenicsx.contact import WIRE_CATHETER, WIRE_WIRE, CatheterLumen, default_laws
-from contour_fenicsx.deploy.system import DeviceSystem
+from contour_fenicsx.deploy.system import WALL_REST_TOL, DeviceSystem
 from contour_fenicsx.errors import InputError
 from contour_fenicsx.meshes.braid import BraidParameters, build_braid_mesh
 from contour_fenicsx.solvers import AdaptiveStepper, StepperOptions
@@ -19,7 +19,9 @@ PARAMS = BraidParameters(wires_per_layer=4)
 R_WIRE = 0.5 * PARAMS.wire_diameter_mm
 
 
-def _system(comm, *, shrink_mm: float, beta_s: float = 0.0):
+def _system(comm, *, shrink_mm: float, beta_s: float = 0.0, wall: bool = False, freeze_idle_wall: bool = False):
+    """The 2 x 4 braid in a catheter shrinking by ``shrink_mm`` per second (with ``wall``: inside a sphere of
+    radius 12 mm around it, which it does not reach)."""
     bm = build_braid_mesh(PARAMS, comm=comm, merge_hub=True, with_diagnostics=False)
     beam = BeamModel(bm.mesh, BeamSection.circular(PARAMS.wire_diameter_mm), vertex_tags=bm.vertex_tags,
                      cell_tags=bm.wire_tags, reference_normal=bm.normals,
@@ -39,9 +41,19 @@ def _system(comm, *, shrink_mm: float, beta_s: float = 0.0):
     laws.scale_penalties(0.1, pair_types=[WIRE_WIRE])
     for k in laws.pair_types():
         laws.set(k, dataclasses.replace(laws[k], smoothing_mm=0.2 * R_WIRE))
+    w = None
+    if wall:
+        from contour_fenicsx.wall.model import WallModel
+        from contour_fenicsx.wall.surfaces import sphere
+
+        sm = sphere(comm, radius=12.0, subdivisions=2)
+        sm.mesh.geometry.x[:] += bm.centre
+        w = WallModel(sm.mesh, sm.cell_tags, sm.facet_tags)
+        w.start_dynamics()
     system = DeviceSystem(beam, wire_tags=bm.wire_tags, vertex_tags=bm.vertex_tags, wire_radius_mm=R_WIRE,
-                          catheter=cath, laws=laws, hub_path=lambda t: np.zeros(3),
-                          catheter_path=lambda t: (r0 - shrink_mm * t, 40.0), max_penetration_mm=R_WIRE)
+                          catheter=cath, laws=laws, hub_path=lambda t: np.zeros(3), wall=w,
+                          catheter_path=lambda t: (r0 - shrink_mm * t, 40.0), max_penetration_mm=R_WIRE,
+                          freeze_idle_wall=freeze_idle_wall)
     return system, hub, d, r0
 
 
@@ -359,3 +371,36 @@ def test_stage_checkpoint_round_trip_and_rank_count_check(comm):
     with pytest.raises(InputError, match=f"resume with mpirun -n {comm.size + 1}"):
         load_stage_checkpoint(folder, "settle", system, comm=comm)
     system.destroy()
+
+
+@pytest.mark.mpi
+def test_an_idle_wall_is_frozen_and_a_step_that_touches_it_is_solved_again_with_it(comm):
+    """``freeze_idle_wall``: the braid squeezed inside a sphere it does not reach takes the steps and the
+    iterates of the run with the whole coupled system while the wall is frozen (from the second step on:
+    before it no last increment says that the wall is at rest); a frozen step whose solution touches the
+    wall (here a contact count forced to 1) is solved again with the wall, to the state of the coupled solve."""
+    runs = {}
+    for freeze in (False, True):
+        system, hub, d, r0 = _system(comm, shrink_mm=0.1, wall=True, freeze_idle_wall=freeze)
+        x0 = system.beam.vertex_positions().copy()
+        recs = AdaptiveStepper(system, StepperOptions(dt_initial=0.25, dt_min=1e-3, dt_max=0.25),
+                               label="squeeze").run(0.0, 0.5)
+        runs[freeze] = (system, [(r.t, r.iterations) for r in recs])
+    (plain, steps_plain), (frz, steps_frz) = runs[False], runs[True]
+    assert steps_frz == steps_plain and len(steps_plain) >= 2
+    assert plain.wall_frozen_steps == 0 and frz.wall_frozen_steps >= len(steps_plain) - 1 and frz.wall_thaws == 0
+    assert frz.solver.frozen == frozenset({1})
+    x_frz = frz.beam.vertex_positions()
+    assert np.abs(plain.beam.vertex_positions() - x_frz).max() < 1e-9
+    assert np.abs(x_frz - x0).max() > 1e-3  # (squeezed: the steps are not trivial)
+    for s in (plain, frz):  # an untouched wall moves by round-off only
+        assert np.abs(s.wall.U.x.array).max() < WALL_REST_TOL
+    frz.contact.active_points = lambda pair_type: 1
+    n = frz.wall_frozen_steps
+    for s in (plain, frz):
+        recs = AdaptiveStepper(s, StepperOptions(dt_initial=0.05, dt_min=1e-3, dt_max=0.05), label="more").run(0.5, 0.55)
+        assert len(recs) == 1
+    assert frz.wall_frozen_steps == n + 1 and frz.wall_thaws == 1 and frz.solver.frozen == frozenset()
+    assert np.abs(plain.beam.vertex_positions() - frz.beam.vertex_positions()).max() < 1e-9
+    for s in (plain, frz):
+        s.destroy()

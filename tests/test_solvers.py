@@ -719,3 +719,62 @@ def test_lagged_blocks_are_checked():
         _two_bars(comm, "t_lag_bad_", lagged_blocks=(2,))
     with pytest.raises(InputError, match="at least one"):
         _two_bars(comm, "t_lag_all_", lagged_blocks=(0, 1))
+
+
+@pytest.mark.mpi
+def test_a_frozen_unknown_keeps_its_values_and_leaves_the_factorization(comm):
+    """``freeze((1,))``: bar 1 keeps its values exactly and its rows of the factorized matrix are the identity.
+    Decoupled (spring off) and at rest, bar 0 takes the iterates of the whole solve; coupled (spring on) to a
+    held bar 1 that is not at rest, bar 0 solves against it as against a Dirichlet condition; ``freeze(())``
+    frees it again."""
+    from contour_fenicsx.errors import InputError
+
+    opts = dict(factor_nonzeros_only=True, lagged_blocks=(1,))
+    full, spring_f, (a0, a1) = _two_bars(comm, "t_frz_full_", **opts)
+    r_full = full.solve()
+    frz, spring, (b0, b1) = _two_bars(comm, "t_frz_", **opts)
+    frz.freeze((1,))
+    r = frz.solve()
+    assert r.converged and r.iterations == r_full.iterations >= 2
+    np.testing.assert_allclose(r.residual_norms, r_full.residual_norms, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(b0.x.array, a0.x.array, rtol=1e-12, atol=1e-14)
+    assert not np.any(b1.x.array)
+    P = frz.snes.getKSP().getOperators()[1]
+    n1 = b1.function_space.dofmap.index_map.size_local
+    for g in frz.layout.global_index[1][:n1]:
+        cols, vals = P.getRow(int(g))
+        assert list(cols) == [g] and list(vals) == [1.0]
+    # coupled to a held bar 1 that is not at rest: its values stay to the bit, bar 0 meets them as fixed
+    b1.interpolate(lambda x: 0.2 * (3.0 - x[0]))
+    held = b1.x.array.copy()
+    spring.on = True
+    r = frz.solve()
+    assert r.converged
+    np.testing.assert_array_equal(b1.x.array, held)
+    (V0r, V1r), (c0, c1), (v0, v1), bcs = _bar_pair(comm, 6, 5)
+    c1.x.array[:] = held
+    every = np.arange(V1r.dofmap.index_map.size_local + V1r.dofmap.index_map.num_ghosts, dtype=np.int32)
+    F0 = (1 + c0**2) * ufl.inner(ufl.grad(c0), ufl.grad(v0)) * ufl.dx - v0 * ufl.dx
+    F1 = ufl.inner(ufl.grad(c1), ufl.grad(v1)) * ufl.dx
+    g1 = dolfinx.fem.Function(V1r)
+    g1.x.array[:] = held
+    ref_spring = _SwitchedSpring(2.0, _owned_dof_near(V0r, [1.0, 0, 0]), _owned_dof_near(V1r, [2.0, 0, 0]))
+    ref_spring.on = True
+    ref = NonlinearSolver([F0, F1], [c0, c1], J=[[ufl.derivative(F0, c0), None], [None, ufl.derivative(F1, c1)]],
+                          bcs=bcs[:1] + [dolfinx.fem.dirichletbc(g1, every)], contributions=[ref_spring],
+                          options=SolverOptions(atol=1e-12, linear_solver="mumps"), prefix="t_frz_ref_")
+    assert ref.solve().converged
+    np.testing.assert_allclose(b0.x.array, c0.x.array, rtol=1e-7, atol=1e-9)  # (both within Newton's rtol)
+    assert np.abs(b0.x.array - a0.x.array).max() > 1e-3  # (the held bar pulls on bar 0)
+    # freed again, the solve is the whole coupled one
+    frz.freeze(())
+    spring_f.on = True
+    assert full.solve().converged and frz.solve().converged
+    for x, y in ((b0, a0), (b1, a1)):
+        np.testing.assert_allclose(x.x.array, y.x.array, rtol=1e-7, atol=1e-9)
+    with pytest.raises(InputError, match="outside"):
+        frz.freeze((2,))
+    with pytest.raises(InputError, match="free"):
+        frz.freeze((0, 1))
+    for s in (full, frz, ref):
+        s.destroy()

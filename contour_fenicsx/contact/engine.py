@@ -764,6 +764,14 @@ class ContactContribution:
         self.comm.Allreduce(MPI.IN_PLACE, f, op=MPI.SUM)
         return f
 
+    def active_points(self, pair_type: str) -> int:
+        """Active contact points of one pair type at the bodies' current state, over all ranks (collective)."""
+        from mpi4py import MPI
+
+        self.prepare()
+        n = sum(len(rs.keys) for rs in self._records(False) if rs.pair_type == pair_type)
+        return int(self.comm.allreduce(int(n), op=MPI.SUM))
+
     def nodes_near_contact(self) -> np.ndarray:
         """``(n_nodes,)`` bool, all ranks: contact nodes in a candidate pair or an active record at the current
         iterate (collective). A node outside it has nothing within the skin of its position at the last

@@ -594,7 +594,8 @@ class Deployment:
                               solver_options=self._solver_options(beam, wall=wall is not None), grip=grip,
                               contact_options=self._contact_options(),
                               max_translation_update_mm=p.max_translation_update_wire_radii * self.r_wire,
-                              free_translation_update_mm=p.free_translation_update_wire_radii * self.r_wire)
+                              free_translation_update_mm=p.free_translation_update_wire_radii * self.r_wire,
+                              freeze_idle_wall=p.freeze_idle_wall)
         self.system = system
         self.braid = bm
         self.t = t0

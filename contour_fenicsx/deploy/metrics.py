@@ -167,6 +167,8 @@ def deployment_metrics(dep) -> dict:
         "active_pairs_final": {k: int(v["active_points"]) for k, v in st["pairs"].items()},
         "size_warning": dep.size_warning,
         "timers_s": dict(system.timers),
+        "wall_frozen_steps": int(system.wall_frozen_steps),
+        "wall_thaws": int(system.wall_thaws),
         "ranks": dep.comm.size,
         "n_wires": 2 * dep.p.wires_per_layer,
         "preset": dep.p.preset,

@@ -169,6 +169,16 @@ class DeploymentParameters:
             with 2016 triangles, against 16 ms for the 2 x 12 wires. Measured
             over 0.03 s of the Case I blooming from a partial checkpoint: the
             same 9 steps and 58 Newton iterations, 17.2 s instead of 22.1 s.
+        freeze_idle_wall: Hold the wall out of the Newton solves while it is
+            at rest and no wire touches it (``DeviceSystem(freeze_idle_wall=...)``,
+            :meth:`~contour_fenicsx.solvers.NonlinearSolver.freeze`): until the
+            device reaches the wall, the wall's block is half the flops of each
+            factorization of the coupled Jacobian (Case I, ``quick``: 2.2e8
+            flops and 1.6e6 factor entries, against 1.1e8 and 8.9e5 without the
+            wall's 3210 unknowns, on a Jacobian of the blooming written out
+            and factorized on its own). A step whose solution touches the wall
+            is solved again with it, so every converged state is one of the
+            coupled system.
         pole_contact_ramp_mm: Length along the wires over which wire-wire
             contact fades in next to the pole zones
             (``ContactOptions.exclusion_ramp_mm``): with on/off contact a
@@ -283,6 +293,7 @@ class DeploymentParameters:
     pole_contact_ramp_mm: float = 1.0
     contact_geometric_tangent: bool = False
     wall_tangent_per_step: bool = True
+    freeze_idle_wall: bool = True
     max_translation_update_wire_radii: float = 0.25
     free_translation_update_wire_radii: float = 1.0
     newton_stagnation_atol_N: float = 1e-2
@@ -348,7 +359,8 @@ class DeploymentParameters:
             raise InputError(f"newton_line_search must be basic, bt, l2 or cp, got {self.newton_line_search!r}")
         if not (isinstance(self.newton_extra_iterations, int) and self.newton_extra_iterations >= 0):
             raise InputError(f"newton_extra_iterations must be an integer >= 0, got {self.newton_extra_iterations!r}")
-        for n in ("blooming_predictor", "approach_predictor", "settle_predictor", "contact_geometric_tangent", "wall_tangent_per_step"):
+        for n in ("blooming_predictor", "approach_predictor", "settle_predictor", "contact_geometric_tangent",
+                  "wall_tangent_per_step", "freeze_idle_wall"):
             if not isinstance(getattr(self, n), bool):
                 raise InputError(f"DeploymentParameters.{n} must be True or False, got {getattr(self, n)!r}")
         if not (isinstance(self.output_every, int) and self.output_every >= 1):

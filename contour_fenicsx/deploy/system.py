@@ -56,6 +56,10 @@ class StepInfo:
 
 #: Largest factor by which :meth:`DeviceSystem.predict` extrapolates the last increment.
 MAX_EXTRAPOLATION = 2.0
+#: A wall whose unknowns changed by at most this much (max norm, mm and rad) over the last step counts as at rest
+#: (:meth:`DeviceSystem.step` may then freeze it). An untouched wall moves by round-off (1e-12 mm for a sphere
+#: around a squeezed braid in the tests).
+WALL_REST_TOL = 1e-9
 
 
 class DeviceSystem:
@@ -108,7 +112,8 @@ class DeviceSystem:
                  max_penetration_mm: float, solver_options: SolverOptions | None = None,
                  contact_options: ContactOptions | None = None, wall_activation: bool = True,
                  prefix: str = "deploy_", predictor: bool = False, grip=None,
-                 max_translation_update_mm: float = 0.0, free_translation_update_mm: float = 0.0) -> None:
+                 max_translation_update_mm: float = 0.0, free_translation_update_mm: float = 0.0,
+                 freeze_idle_wall: bool = False) -> None:
         self.beam = beam
         self.grip = grip
         #: Reactions of removed conditions, fading out as loads (:meth:`release_hub`, :meth:`fade_out_reactions`).
@@ -121,6 +126,12 @@ class DeviceSystem:
         self.rigid_prediction = False
         self._last_increment = None
         self.wall = wall
+        #: Hold an idle wall out of the Newton solves (see :meth:`step`).
+        self.freeze_idle_wall = bool(freeze_idle_wall) and wall is not None
+        self._wall_frozen = False
+        #: Steps solved with the wall frozen, and those of them solved again with it (diagnostics).
+        self.wall_frozen_steps = 0
+        self.wall_thaws = 0
         self.comm = beam.comm
         self.catheter = catheter
         self.laws = laws
@@ -368,6 +379,7 @@ class DeviceSystem:
                     self.wall.U.x.array[:] = self.wall.U_n.x.array
             return
         ratio = min(dt / inc["dt"], MAX_EXTRAPOLATION)
+        wall_ratio = 0.0 if self._wall_frozen else ratio  # a frozen wall stays exactly where it is
         shift = np.zeros(3)
         if rigid:  # the hub's increment now, in place of its scaled part of the last increment
             t_n = t - dt
@@ -375,7 +387,7 @@ class DeviceSystem:
         w[:, :3] = un + shift[None, :] + ratio * inc["u"]
         w[:, 3:] = ratio * inc["theta"]
         if self.wall is not None:
-            self.wall.U.x.array[:] = self.wall.U_n.x.array + ratio * inc["wall"]
+            self.wall.U.x.array[:] = self.wall.U_n.x.array + wall_ratio * inc["wall"]
 
     def _hub_increment(self, t0: float, t1: float) -> np.ndarray:
         """The hub's prescribed displacement from ``t0`` to ``t1`` (mm)."""
@@ -390,7 +402,44 @@ class DeviceSystem:
         self._last_increment = inc
 
     def step(self, t: float, dt: float) -> SolveReport:
-        """Solve the state at ``t`` from the committed state at ``t - dt``."""
+        """Solve the state at ``t`` from the committed state at ``t - dt``.
+
+        With :attr:`freeze_idle_wall`, a wall at rest (:data:`WALL_REST_TOL`)
+        that no wire touches at the committed state is frozen for the step
+        (:meth:`~contour_fenicsx.solvers.NonlinearSolver.freeze`): it keeps its
+        state and its block drops out of the factorization. If a wire touches
+        it at the last iterate (converged or not), the step is solved again
+        with the wall. A converged frozen step is therefore a solution of the
+        coupled system: the wall's residual is its residual at rest (zero, up
+        to the rest tolerance), with no contact force on it.
+        """
+        freeze = self._wall_idle()
+        if not freeze:
+            return self._step(t, dt, frozen=False)
+        committed = self.snapshot()
+        report = self._step(t, dt, frozen=True)
+        self.wall_frozen_steps += 1
+        if self.contact.active_points(WIRE_WALL) > 0:
+            self.wall_thaws += 1
+            self.restore(committed)
+            report = self._step(t, dt, frozen=False)
+        return report
+
+    def _wall_idle(self) -> bool:
+        """Whether the wall may be frozen for the next step: at rest, and not touched at the committed state."""
+        if not self.freeze_idle_wall:
+            return False
+        inc = self._last_increment
+        moved = math.inf if inc is None else float(np.abs(inc["wall"]).max(initial=0.0))
+        if self.comm.allreduce(moved, op=MPI.MAX) > WALL_REST_TOL:
+            return False
+        touched = (self.last_state.summary["pairs"].get(WIRE_WALL, {}).get("active_points", 0)
+                   if self.last_state is not None else self.contact.active_points(WIRE_WALL))
+        return touched == 0
+
+    def _step(self, t: float, dt: float, *, frozen: bool) -> SolveReport:
+        self._wall_frozen = frozen
+        self.solver.freeze((1,) if frozen else ())
         self.prepare(t, dt)
         if self.use_predictor:
             self.predict(dt, t=t)

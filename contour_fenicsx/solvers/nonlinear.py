@@ -345,6 +345,9 @@ class NonlinearSolver:
         self.pattern_updates = 0  # in-place pattern extensions (diagnostics)
         self.cycle_breaks = 0  # halved updates (SolverOptions.break_cycles)
         self.limited_updates = 0  # updates scaled down by update_limiter
+        #: Unknowns held at their current values (:meth:`freeze`).
+        self.frozen: frozenset[int] = frozenset()
+        self._frozen_rows = np.zeros(0, dtype=np.int32)  # their owned rows, local positions
         self._fnorms: list[float] = []
         self._callback_error = None
         self.A = None
@@ -430,10 +433,13 @@ class NonlinearSolver:
             if f"{p}{k}" not in self._kept_options:
                 del opts[f"{p}{k}"]
         self.snes.setFunction(self._residual_cb, self.b)
-        if o.max_update_norm > 0 or o.break_cycles or self.update_limiter is not None:
-            cap = float(o.max_update_norm)
+        cap = float(o.max_update_norm)
 
-            def _precheck(_x, y):
+        def _precheck(_x, y):
+            if self.frozen:
+                with y as a:
+                    a[self._frozen_rows] = 0.0
+            if o.max_update_norm > 0 or o.break_cycles or self.update_limiter is not None:
                 f = self._fnorms
                 if o.break_cycles and len(f) >= 3 and any(abs(f[-1] - f[-k]) <= 0.05 * f[-1]
                                                            for k in range(3, min(len(f), 4) + 1)):
@@ -448,7 +454,7 @@ class NonlinearSolver:
                         y.scale(factor)
                         self.limited_updates += 1
 
-            self.snes.setLineSearchPreCheck(_precheck)
+        self.snes.setLineSearchPreCheck(_precheck)
         if (o.update_atol > 0 or o.divergence_tolerance > 0 or o.stagnation_atol > 0 or o.break_cycles
                 or o.extra_iterations > 0):
             self.snes.setConvergenceTest(self._convergence_test)
@@ -610,6 +616,9 @@ class NonlinearSolver:
             c.add_residual(b)
         bcs0 = dolfinx.fem.bcs_by_block(dolfinx.fem.extract_function_spaces(self.F), self.bcs)
         dolfinx.fem.petsc.set_bc(b, bcs0, x0=x, alpha=-1.0)
+        if self.frozen:
+            with b as a:
+                a[self._frozen_rows] = 0.0
         dolfinx.la.petsc._ghost_update(b, PETSc.InsertMode.INSERT, PETSc.ScatterMode.FORWARD)
         self._timers["res"] += time.perf_counter() - t0
 
@@ -618,23 +627,33 @@ class NonlinearSolver:
         self._assign(x)
         self._ensure_matrix()
         A.zeroEntries()
+        frozen = self.frozen
+        lagged = tuple(k for k in self._lagged if k not in frozen)
         if self._single_form is not None:
             dolfinx.fem.petsc.assemble_matrix(A, self._single_form, self.bcs, diag=1.0)
-        elif self._lagged and self._lag_store is not None:
-            self._assemble_rows_except(A, self._lagged)
+        elif lagged and self._lag_store is not None:
+            self._assemble_rows_except(A, set(lagged) | frozen)
             ptr, cols, vals, rows = self._lag_store
             A.setValuesIJV(ptr, cols, vals, rowmap=rows, addv=PETSc.InsertMode.ADD_VALUES)
             self.lagged_reuses += 1
+        elif frozen:
+            self._assemble_rows_except(A, frozen)
+            if lagged:
+                A.assemble()
+                self._lag_store = self._capture_rows(A, lagged)
         else:
             dolfinx.fem.petsc.assemble_matrix(A, self.J, self.bcs, diag=1.0)
-            if self._lagged:
+            if lagged:
                 A.assemble()
-                self._lag_store = self._capture_rows(A, self._lagged)
+                self._lag_store = self._capture_rows(A, lagged)
         if self.contributions:
             A.assemble(PETSc.Mat.AssemblyType.FLUSH)
             for c in self.contributions:
                 c.add_jacobian(A)
         A.assemble()
+        if frozen:  # identity rows, also where contributions added entries (the pattern stays)
+            A.setOption(PETSc.Mat.Option.KEEP_NONZERO_PATTERN, True)
+            A.zeroRows((self._frozen_rows + A.getOwnershipRange()[0]).astype(PETSc.IntType), diag=1.0)
         self._timers["jac"] += time.perf_counter() - t0
 
     def _capture_rows(self, A: PETSc.Mat, blocks) -> tuple:
@@ -684,6 +703,31 @@ class NonlinearSolver:
         A.assemble(PETSc.Mat.AssemblyType.FLUSH)  # (the diagonal was inserted, the caller adds)
 
     # -- public API --------------------------------------------------------------
+    def freeze(self, blocks: Sequence[int] = ()) -> None:
+        """Hold these unknowns (indices into ``u``) at their current values in the next solves; ``()``: none.
+
+        A frozen unknown's rows of the residual and of every Newton update are
+        zero and its rows of the Jacobian the identity; its forms' rows are
+        not assembled, and a factorization of the nonzeros only
+        (``SolverOptions.factor_nonzeros_only``) skips its block. A converged
+        state is a solution of the whole system when the frozen unknowns'
+        residual vanishes there, e.g. a wall at rest that nothing touches: the
+        caller checks that (the frozen rows are left out of the residual norm).
+        Entries that contributions add to those rows are dropped; those in
+        their columns meet the zero update. Collective.
+        """
+        blocks = frozenset(int(k) for k in blocks)
+        if any(k < 0 or k >= len(self.u) for k in blocks):
+            raise InputError(f"freeze: unknowns {sorted(blocks)} outside the {len(self.u)} of this solver")
+        if blocks and len(blocks) == len(self.u):
+            raise InputError("freeze: at least one unknown must stay free")
+        if blocks == self.frozen:
+            return
+        self.frozen = blocks
+        rows = [self.layout.local_index[k][:self._n_owned(k)] for k in sorted(blocks)]
+        self._frozen_rows = np.sort(np.concatenate(rows)).astype(np.int32) if rows else np.zeros(0, dtype=np.int32)
+        self._lag_store = None
+
     def solve(self) -> SolveReport:
         """Run Newton from the current values of the unknowns.
 
