@@ -11,7 +11,7 @@ from contour_fenicsx.errors import InputError
 
 def test_presets_and_their_catheters():
     assert set(PRESETS) == {"quick", "standard", "full"}
-    assert PRESETS["quick"].wires_per_layer == 12 and PRESETS["full"].wires_per_layer == 72
+    assert PRESETS["quick"].wires_per_layer == 8 and PRESETS["full"].wires_per_layer == 72
     assert PRESETS["quick"].catheter_radius_mm == pytest.approx(0.5 * 0.021 * 25.4, rel=1e-3)
     assert PRESETS["full"].catheter_radius_mm == CATHETER_0027_RADIUS_MM
     # 2 x 72 wires pass the lumen twice: their section would fill 90 % of a 0.021" lumen

@@ -29,6 +29,11 @@ class DeploymentParameters:
     Attributes:
         preset: Name of the preset these values came from (for the record).
         wires_per_layer: Wires in each of the two layers (paper: 72).
+            ``quick``: 8. With 12 its Case I run took 3290-3411 Newton
+            iterations and 10-11 minutes beside other jobs (commits e3c9e64
+            and 05de3a6), over the preset's 5-minute target; with 8, 2908
+            iterations in 5.9 minutes beside the MPI test suite, seated at
+            rest (docs/deploy.md, "Measured deployments").
         max_element_length_mm: Longest braid element (resolution).
         proximal_zone_half_angle_deg: Proximal pole zone of the deployed braid
             (``BraidParameters.proximal_zone_half_angle_deg``, default 15 there):
@@ -373,7 +378,7 @@ class DeploymentParameters:
 
 #: The resolution presets (``deploy --preset``).
 PRESETS: dict[str, DeploymentParameters] = {
-    "quick": DeploymentParameters(preset="quick", wires_per_layer=12, max_element_length_mm=0.4,
+    "quick": DeploymentParameters(preset="quick", wires_per_layer=8, max_element_length_mm=0.4,
                                   wall_edge_length_mm=1.0, axial_step_mm=0.1),
     "standard": DeploymentParameters(preset="standard", wires_per_layer=36, max_element_length_mm=0.3,
                                      catheter_radius_mm=CATHETER_0027_RADIUS_MM),
