@@ -123,7 +123,7 @@ def demo_parser(description: str, *, default_out: str, defaults: dict | None = N
     defaults = defaults or {}
     p = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--preset", choices=tuple(PRESETS), default="quick",
-                   help="resolution preset of the deployment (default quick: 2 x 12 wires)")
+                   help="resolution preset of the deployment (default quick: 2 x 8 wires)")
     p.add_argument("--wires-per-layer", type=int, default=None, metavar="N",
                    help="wires in each of the two braid layers (default: "
                         + (f"{defaults['wires_per_layer']} in this demo)" if "wires_per_layer" in defaults

@@ -14,9 +14,8 @@ Run from the repository root, serially or on two MPI ranks::
     .venv/bin/python demos/demo_case_III.py
 
 ``--fast`` (2 x 4 wires, the stages up to the approach) takes well under a
-minute; the last command is the whole ``quick`` deployment (2 x 12 wires),
-which has been timed on Case I only (11 minutes alone on a 2-core
-machine). Results go to ``--out`` (default ``runs/demo_case_III``).
+minute; the last command is the whole ``quick`` deployment (2 x 8 wires;
+its Case III run is in benchmarks/results/deploy_quick_III.json). Results go to ``--out`` (default ``runs/demo_case_III``).
 """
 
 # %% [markdown]
@@ -125,7 +124,7 @@ def explain_neck(comm, geometry: dict) -> None:
 # ## 3. The deployment parameters
 #
 # `DeploymentParameters` holds everything that defines a run; the presets
-# give the resolution (`quick`: 2 x 12 wires, 0.4 mm elements, a 0.021"
+# give the resolution (`quick`: 2 x 8 wires, 0.4 mm elements, a 0.021"
 # catheter; `standard`: 2 x 36; `full`: the real 2 x 72 in a 0.027"
 # catheter). The demo's options change a few fields (`--wires-per-layer`,
 # `--release-height`, `--friction`, `--set NAME=VALUE`); `--fast` is the

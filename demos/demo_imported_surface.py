@@ -197,8 +197,8 @@ def describe_import(comm, anatomy: Anatomy, geometry: dict, *, synthetic: bool) 
 # 1 mm puts the tip low in the sac, where the distal end of the braid can
 # leave the catheter and open upward. The device is the reduced one of the
 # test suite, 2 x 4 wires with a shorter settling in the catheter: it
-# deploys in minutes instead of the quarter of an hour of the `quick`
-# preset's 2 x 12 (`--wires-per-layer 12` for that). The pole release uses
+# deploys in a few minutes, like the `quick` preset's 2 x 8 on Case I
+# (`--wires-per-layer 8` for that device). The pole release uses
 # the preset's friction case p1 (mu = 1).
 #
 # ## 4. The deployment and its metrics
