@@ -32,8 +32,9 @@ class DeploymentParameters:
             ``quick``: 8. With 12 its Case I run took 3290-3411 Newton
             iterations and 10-11 minutes beside other jobs (commits e3c9e64
             and 05de3a6), over the preset's 5-minute target; with 8, 2908
-            iterations in 5.9 minutes beside the MPI test suite, seated at
-            rest (docs/deploy.md, "Measured deployments").
+            iterations in 4.7 minutes alone on the machine (5.9 beside the
+            MPI test suite), seated at rest (docs/deploy.md, "Measured
+            deployments"; benchmarks/results/deploy_quick_I.json).
         max_element_length_mm: Longest braid element (resolution).
         proximal_zone_half_angle_deg: Proximal pole zone of the deployed braid
             (``BraidParameters.proximal_zone_half_angle_deg``, default 15 there):
