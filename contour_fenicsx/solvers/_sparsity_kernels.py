@@ -18,25 +18,17 @@ def _drop_limit(data, lo, hi, drop_tol):
 
 
 @numba.njit(cache=True)
-def kept_entries(indptr, data, diag, drop_tol, keep):
-    """Entries to keep (the diagonal, and those above ``drop_tol`` times their row's largest magnitude).
-
-    Returns the mask and whether one of them lies outside ``keep`` (an empty
-    ``keep``: no pattern yet, so always True).
-    """
+def kept_entries(indptr, data, diag, drop_tol):
+    """Mask of the entries to keep: the diagonal, and those above ``drop_tol`` times their row's largest
+    magnitude."""
     n_rows = len(indptr) - 1
     kept = np.empty(len(data), dtype=np.bool_)
-    have = len(keep) == len(data)
-    outside = not have
     for r in range(n_rows):
         lo, hi = indptr[r], indptr[r + 1]
         lim = _drop_limit(data, lo, hi, drop_tol)
         for k in range(lo, hi):
-            kk = diag[k] or abs(data[k]) > lim
-            kept[k] = kk
-            if kk and have and not keep[k]:
-                outside = True
-    return kept, outside
+            kept[k] = diag[k] or abs(data[k]) > lim
+    return kept
 
 
 @numba.njit(cache=True)

@@ -636,13 +636,11 @@ class NonlinearSolver:
             ptr, cols, vals, rows = self._lag_store
             A.setValuesIJV(ptr, cols, vals, rowmap=rows, addv=PETSc.InsertMode.ADD_VALUES)
             self.lagged_reuses += 1
-        elif frozen:
-            self._assemble_rows_except(A, frozen)
-            if lagged:
-                A.assemble()
-                self._lag_store = self._capture_rows(A, lagged)
         else:
-            dolfinx.fem.petsc.assemble_matrix(A, self.J, self.bcs, diag=1.0)
+            if frozen:
+                self._assemble_rows_except(A, frozen)
+            else:
+                dolfinx.fem.petsc.assemble_matrix(A, self.J, self.bcs, diag=1.0)
             if lagged:
                 A.assemble()
                 self._lag_store = self._capture_rows(A, lagged)
@@ -726,7 +724,6 @@ class NonlinearSolver:
         self.frozen = blocks
         rows = [self.layout.local_index[k][:self._n_owned(k)] for k in sorted(blocks)]
         self._frozen_rows = np.sort(np.concatenate(rows)).astype(np.int32) if rows else np.zeros(0, dtype=np.int32)
-        self._lag_store = None
 
     def solve(self) -> SolveReport:
         """Run Newton from the current values of the unknowns.

@@ -256,7 +256,7 @@ class NonzeroCopy:
         if not self.comm.allreduce(bool(outside), op=MPI.LOR):
             self.P.setValuesCOO(self._values, addv=PETSc.InsertMode.INSERT_VALUES)
             return False
-        kept, _ = kept_entries(indptr, data, self._diag, self.drop_tol, np.zeros(0, dtype=bool))
+        kept = kept_entries(indptr, data, self._diag, self.drop_tol)
         keep = kept if self._keep is None else (kept | self._keep)
         if np.count_nonzero(keep) > self.grow_limit * np.count_nonzero(kept):
             keep = kept
