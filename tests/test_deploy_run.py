@@ -250,6 +250,61 @@ def test_a_run_stopped_inside_a_stage_resumes_from_its_partial_checkpoint(staged
     assert [r["newton_iterations"] for r in a] == [r["newton_iterations"] for r in b]
 
 
+@pytest.mark.mpi
+def test_a_run_carried_elsewhere_resumes_from_its_newest_state_alone(staged, tmp_path, capsys):
+    """``benchmarks/carry_run.py`` packs what a resume needs: with a partial checkpoint of the approach, that
+    checkpoint's state files and the metadata, not the finished settling's state files. Unpacked into a new
+    folder, the run resumes from the partial checkpoint alone and ends where the uninterrupted run did; a
+    damaged pack is refused before anything is written."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import carry_run
+
+    comm, root, anatomy, out, m = staged
+    base = Path(comm.bcast(str(tmp_path) if comm.rank == 0 else None, root=0))
+    work = base / "work"
+    if comm.rank == 0:
+        work.mkdir()
+    run = _copy_before(out, work / "run", "approach")
+    assert _deploy_code(run, anatomy, "--stop-after", "approach", "--max-wall-time", "0", "--resume") == 75
+    part = json.loads((run / "checkpoints" / "approach.partial.json").read_text())
+    assert part["after"] == "settle" and part["record"]["steps"] == 1
+    moved = base / "moved"
+    if comm.rank == 0:
+        carry_run.pack(work, base / "pack")
+        carried = {e["path"] for e in json.loads((base / "pack" / carry_run.MANIFEST).read_text())["files"]}
+        assert f"run/checkpoints/approach.partial.rank0of{comm.size}.pkl" in carried
+        assert "run/checkpoints/crimped_state.npz" in carried and "run/checkpoints/settle.json" in carried
+        assert not any(".pkl" in c and "partial" not in c for c in carried)  # no finished stage's state
+        carry_run.unpack(base / "pack", moved)
+        with pytest.raises(SystemExit, match="exists"):
+            carry_run.unpack(base / "pack", moved)
+        damaged = base / "damaged"
+        shutil.copytree(base / "pack", damaged)
+        gz = damaged / "run" / "checkpoints" / "settle.json.gz"
+        import gzip
+
+        gz.write_bytes(gzip.compress(b"{}"))
+        with pytest.raises(SystemExit, match="damaged"):
+            carry_run.unpack(damaged, base / "nowhere")
+        assert not (base / "nowhere").exists()
+    comm.barrier()
+    m2 = _deploy(moved / "run", anatomy, "--stop-after", "approach", "--resume")
+    assert m2["stages"]["approach"]["steps"] == m["stages"]["approach"]["steps"]
+    tol = dict(rel=1e-9, abs=1e-15) if comm.size == 1 else dict(abs=2e-5)  # MUMPS in parallel: see above
+    for key in ("u_tip_final_mm", "hub_height_above_neck_mm"):
+        assert m2[key] == pytest.approx(m[key], **tol), key
+    if comm.size > 1:  # (a failing command aborts every rank under MPI)
+        return
+    # the finished settling's state files are needed once no partial checkpoint continues it
+    for f in (moved / "run" / "checkpoints").glob("approach*"):
+        f.unlink()
+    from contour_fenicsx.cli import main
+
+    assert main(["deploy", "--anatomy", str(anatomy), *ARGS, "--out", str(moved / "run"), "--stop-after",
+                 "approach", "--resume"]) == 2
+    assert "settle.rank0of1.pkl cannot be used" in capsys.readouterr().err
+
+
 def test_sigterm_stops_the_run_after_its_step_with_a_checkpoint(staged, tmp_path):
     """What a batch scheduler sends before the time is up: the run stops after the step under way, keeps a
     partial checkpoint and exits with 75; --resume finishes it."""

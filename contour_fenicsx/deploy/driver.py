@@ -772,18 +772,21 @@ class Deployment:
         if imported:
             self._write_stage_meta("crimp")
         last = max((STAGES.index(s) for s in done if s != "crimp"), default=0)
-        if last > 0:
+        final = STAGES.index(stop_after) if stop_after is not None else len(STAGES) - 1
+        pend = None
+        if resume and last + 1 <= final:  # (a run told to stop before that stage leaves its partial alone)
+            pend = self._read_partial(STAGES[last + 1], after=STAGES[last])
+        if pend is not None:
+            # the partial checkpoint holds the whole state, records and history: the finished stage's own
+            # state files are not read (a run carried elsewhere needs only the newest state)
+            self._load_checkpoint(f"{pend['stage']}.partial", pend)
+            self._pending = pend
+        elif last > 0:
             self._load_checkpoint(STAGES[last], read_stage_meta(ck, STAGES[last]))
         elif "crimp" in done:  # resumed after the crimp alone: its history rows
             self.history = list(read_stage_meta(ck, "crimp").get("history", []))
             if self.sink is not None:
                 self.sink.resume(self.history)
-        final = STAGES.index(stop_after) if stop_after is not None else len(STAGES) - 1
-        if resume and last + 1 <= final:  # (a run told to stop before that stage leaves its partial alone)
-            pend = self._read_partial(STAGES[last + 1], after=STAGES[last])
-            if pend is not None:
-                self._load_checkpoint(f"{pend['stage']}.partial", pend)
-                self._pending = pend
         for k, name in enumerate(STAGES[1:], start=1):
             if k <= last or k > final:
                 continue
