@@ -26,7 +26,8 @@ import shutil
 import sys
 from pathlib import Path
 
-STAGES = ("crimp", "settle", "approach", "bloom", "release")
+from contour_fenicsx.deploy.driver import STAGES  # noqa: E402  (imports dolfinx_solver first)
+
 MANIFEST = "carry.json"
 
 
@@ -42,7 +43,9 @@ def _needed(work: Path) -> list[Path]:
     keep = [p for p in sorted(ck.glob("*.json"))]
     if (ck / "crimped_state.npz").is_file():
         keep.append(ck / "crimped_state.npz")
-    partial = [s for s in STAGES if (ck / f"{s}.partial.json").is_file()]
+    partial = sorted(f.name.split(".")[0] for f in ck.glob("*.partial.json"))
+    if set(partial) - set(STAGES):
+        raise SystemExit(f"{ck}: partial checkpoints of unknown stages {sorted(set(partial) - set(STAGES))}")
     finished = [s for s in STAGES if (ck / f"{s}.json").is_file()]
     if len(partial) > 1:
         raise SystemExit(f"{ck}: partial checkpoints of {', '.join(partial)}; a run has one at most (resume it once "
