@@ -31,6 +31,9 @@ def test_presets_and_their_catheters():
     # the full device's Jacobian factorizes 2.7 times faster with METIS; the small one's analyses are cheaper with
     # QAMD (docs/deploy.md)
     assert PRESETS["full"].mumps_ordering == "metis"
+    # the full device's blooming takes fewer Newton iterations with a looser cap near contact (docs/deploy.md)
+    caps = {k: p.max_translation_update_wire_radii for k, p in PRESETS.items()}
+    assert caps == {"quick": 0.25, "standard": 0.25, "full": 0.5}
     assert PRESETS["quick"].mumps_ordering == PRESETS["standard"].mumps_ordering == "qamd"
 
 

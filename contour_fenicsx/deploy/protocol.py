@@ -390,10 +390,14 @@ PRESETS: dict[str, DeploymentParameters] = {
     # fell to 1e-5 s; with x 1 Newton stalled at 0.1-0.17 N (contact states of the 144 packed wires), above the
     # 1e-2 N stagnation acceptance; with both changes the approach took 2 steps (docs/deploy.md). The wire-wire
     # penalty x 0.3: with x 0.1 its packed legs reached the penetration bound in the blooming of a two-rank run.
+    # Vertex translations near contact capped at 0.5 wire radii per Newton iteration: from one partial checkpoint
+    # of the blooming (t = 1.2462 s), the steps to t = 1.3101 s took 155 Newton iterations against 197 with 0.25
+    # (and 2 cut steps) and 140 with 1.0, at the same largest penetration (docs/deploy.md); 0.5 keeps two
+    # approaching wires from closing more than one radius between two contact evaluations.
     "full": DeploymentParameters(preset="full", wires_per_layer=72, max_element_length_mm=0.3,
                                  catheter_radius_mm=CATHETER_0027_RADIUS_MM, catheter_penalty_scale=1.0,
                                  newton_stagnation_atol_N=0.2, mumps_ordering="metis",
-                                 wire_wire_penalty_scale=0.3),
+                                 wire_wire_penalty_scale=0.3, max_translation_update_wire_radii=0.5),
 }
 
 

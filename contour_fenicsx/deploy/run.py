@@ -39,6 +39,10 @@ RELEASE_ONLY = frozenset({"friction", "d1_damping_factor", "release_time_s", "ma
 #: evaluated): they change no converged state beyond round-off, so a run may resume with other values at any
 #: stage (e.g. checkpoints written before these parameters existed).
 LINEAR_ALGEBRA_ONLY = frozenset({"mumps_ordering", "contact_tangent_chunk"})
+#: Safeguards of the Newton iterations (how far one iteration may move a wire vertex): they change the path of
+#: the iterates, not the equations that a converged step satisfies, so a run may resume with other values at any
+#: stage (a long run that is found to need fewer iterations need not start again). The change is logged.
+NEWTON_PATH_ONLY = frozenset({"max_translation_update_wire_radii", "free_translation_update_wire_radii"})
 
 
 def parse_overrides(items: list[str]) -> dict:
@@ -98,7 +102,7 @@ def _prepare_checkpoints(folder: Path, params, *, resume: bool, comm) -> None:
                 old = json.loads(saved.read_text())
                 new = params.as_dict()
                 diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
-                physics = [k for k in diff if k not in LINEAR_ALGEBRA_ONLY]
+                physics = [k for k in diff if k not in LINEAR_ALGEBRA_ONLY | NEWTON_PATH_ONLY]
                 release_done = (folder / "release.json").is_file() or (folder / "release.partial.json").is_file()
                 if physics and (release_done or not set(physics) <= RELEASE_ONLY):
                     error = (f"--resume: the checkpoints in {folder} were written with other parameters ("
@@ -108,6 +112,9 @@ def _prepare_checkpoints(folder: Path, params, *, resume: bool, comm) -> None:
                                 "no checkpoint, partial ones included: delete checkpoints/release.* to rerun it)"
                                 if set(physics) <= RELEASE_ONLY else ""))
                 elif diff:
+                    get_logger("deploy").warning(
+                        "deploy: resumed with other settings: "
+                        + ", ".join(f"{k} {old.get(k)!r} -> {new.get(k)!r}" for k in diff))
                     atomic_write_json(saved, new)
         else:
             if folder.exists():
