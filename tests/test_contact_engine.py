@@ -443,3 +443,70 @@ def test_nodes_near_contact_flag_partners_and_leave_far_nodes_out(comm, scene_st
     far = wall[(np.abs(x[wall, 1]) >= 0.25) & ((x[wall, 0] < 0.25) | (x[wall, 0] > 0.75))]  # no triangle under a wire
     assert len(far) > 4 and not near[far].any()
     assert near[wall].any()  # the groove under the wires is
+
+
+_EXCLUSION_SCRIPT = r'''
+import numpy as np
+import contour_fenicsx  # noqa: F401
+import dolfinx
+import ufl
+from mpi4py import MPI
+from contour_fenicsx.contact import ContactContribution, WireBody, default_laws
+from contour_fenicsx.solvers import NonlinearSolver, SolverOptions
+from contour_fenicsx.contact.reference_models import polyline_mesh
+
+comm = MPI.COMM_WORLD
+s = np.linspace(0, 1, 41)[:, None]
+wires = [np.column_stack([s[:, 0], np.zeros(41), np.full(41, z)]) for z in (0.0, 0.05)]
+mesh, tags = polyline_mesh(comm, wires)
+u = dolfinx.fem.Function(dolfinx.fem.functionspace(mesh, ("Lagrange", 1, (3,))))
+mesh.topology.create_connectivity(0, 1)
+nv = mesh.topology.index_map(0).size_local + mesh.topology.index_map(0).num_ghosts
+geo = dolfinx.mesh.entities_to_geometry(mesh, 0, np.arange(nv, dtype=np.int32)).ravel()
+X = mesh.geometry.x[geo]
+ends = np.flatnonzero(X[:, 0] < 0.1).astype(np.int32)  # wire-wire exclusions: the first 0.1 mm of each wire
+body = WireBody(u, radius_mm=0.015, wire_ids=tags,
+                exclude_vertices={"wire-wire": ends, "wire-wall": np.arange(nv, dtype=np.int32)})
+contact = ContactContribution(wires=[body], laws=default_laws(wire_radius_mm=0.015))
+V = u.function_space
+F = 1e-3 * ufl.dot(u, ufl.TestFunction(V)) * ufl.dx(metadata={"quadrature_degree": 1})
+solver = NonlinearSolver([F], [u], J=[[ufl.derivative(F, u)]], bcs=[], contributions=[contact],
+                         options=SolverOptions(), prefix="t_hash_")  # (sets the contact up)
+expected = contact.x_ref[:, 0] < 0.1 - 1e-12
+got = contact.node_excl["wire-wire"]
+print(f"rank {comm.rank}: {int(got.sum())} excluded, {int(expected.sum())} expected, same={np.array_equal(got, expected)}",
+      flush=True)
+'''
+
+
+def test_exclusions_agree_on_ranks_whose_hash_seeds_differ(tmp_path):
+    """Each rank of a run has its own string-hash seed, so a set of pair-type names iterates in another order on
+    each; the engine gathers every pair type's exclusions across ranks, which must pair the same pair types. Two
+    ranks with different seeds (``PYTHONHASHSEED``, chosen so that the set orders differ) build the same
+    wire-wire exclusions: the first 0.1 mm of two wires, and not the wire-wall ones (all vertices)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    if MPI.COMM_WORLD.size > 1:
+        pytest.skip("starts its own two-rank run")
+    order = {}
+    for seed in range(40):  # two seeds whose orders of the engine's pair-type names differ
+        out = subprocess.run([sys.executable, "-c", "print(list({'all', 'wire-wire', 'wire-wall'}))"],
+                             env=dict(os.environ, PYTHONHASHSEED=str(seed)), capture_output=True, text=True)
+        order.setdefault(out.stdout.strip(), seed)
+        if len(order) >= 2:
+            break
+    assert len(order) >= 2
+    a, b = list(order.values())[:2]
+    script = tmp_path / "excl.py"
+    script.write_text(_EXCLUSION_SCRIPT)
+    mpiexec = Path(sys.executable).with_name("mpiexec")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PMI_", "HYDRA_", "MPI"))}
+    cmd = [str(mpiexec), "-n", "1", "-env", "PYTHONHASHSEED", str(a), sys.executable, str(script), ":",
+           "-n", "1", "-env", "PYTHONHASHSEED", str(b), sys.executable, str(script)]
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    lines = [ln for ln in res.stdout.splitlines() if ln.startswith("rank ")]
+    assert len(lines) == 2 and all("same=True" in ln for ln in lines), res.stdout

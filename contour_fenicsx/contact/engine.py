@@ -264,7 +264,9 @@ class ContactContribution:
         seg_off = 0
         wire_off = 0
         parts = {"gid": [], "nodes": [], "radius": [], "wire": [], "excl": {}, "node_excl": {}}
-        all_keys = {"all", WIRE_WIRE, WIRE_WALL} | {o.pair_type for o in self.obstacles}
+        # sorted: the loop below gathers across ranks once per key, and a set's order of strings differs between
+        # processes (hash randomization), which paired one rank's wire-wire exclusions with another's wire-wall ones
+        all_keys = sorted({"all", WIRE_WIRE, WIRE_WALL} | {o.pair_type for o in self.obstacles})
         for i, b in enumerate(self.wires):
             ncell = comm.allreduce(int(b.cell_gid.max()) + 1 if len(b.cell_gid) else 0, op=_max())
             gnodes = b.node_gid[b.cell_nodes] + node_off[i]
