@@ -26,7 +26,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from contour_fenicsx.deploy.driver import STAGES  # noqa: E402  (imports dolfinx_solver first)
+from contour_fenicsx.deploy.driver import STAGES
 
 MANIFEST = "carry.json"
 
@@ -40,7 +40,7 @@ def _needed(work: Path) -> list[Path]:
     ck = work / "run" / "checkpoints"
     if not ck.is_dir():
         raise SystemExit(f"{ck}: no checkpoints to carry (is {work} a bench_deploy.py --work folder?)")
-    keep = [p for p in sorted(ck.glob("*.json"))]
+    keep = sorted(ck.glob("*.json"))
     if (ck / "crimped_state.npz").is_file():
         keep.append(ck / "crimped_state.npz")
     partial = sorted(f.name.split(".")[0] for f in ck.glob("*.partial.json"))
