@@ -474,8 +474,10 @@ solver = NonlinearSolver([F], [u], J=[[ufl.derivative(F, u)]], bcs=[], contribut
                          options=SolverOptions(), prefix="t_hash_")  # (sets the contact up)
 expected = contact.x_ref[:, 0] < 0.1 - 1e-12
 got = contact.node_excl["wire-wire"]
-print(f"rank {comm.rank}: {int(got.sum())} excluded, {int(expected.sum())} expected, same={np.array_equal(got, expected)}",
-      flush=True)
+import sys
+from pathlib import Path
+Path(sys.argv[1], f"rank{comm.rank}.txt").write_text(
+    f"{int(got.sum())} excluded, {int(expected.sum())} expected, same={np.array_equal(got, expected)}")
 '''
 
 
@@ -504,9 +506,9 @@ def test_exclusions_agree_on_ranks_whose_hash_seeds_differ(tmp_path):
     script.write_text(_EXCLUSION_SCRIPT)
     mpiexec = Path(sys.executable).with_name("mpiexec")
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PMI_", "HYDRA_", "MPI"))}
-    cmd = [str(mpiexec), "-n", "1", "-env", "PYTHONHASHSEED", str(a), sys.executable, str(script), ":",
-           "-n", "1", "-env", "PYTHONHASHSEED", str(b), sys.executable, str(script)]
+    cmd = [str(mpiexec), "-n", "1", "-env", "PYTHONHASHSEED", str(a), sys.executable, str(script), str(tmp_path),
+           ":", "-n", "1", "-env", "PYTHONHASHSEED", str(b), sys.executable, str(script), str(tmp_path)]
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
-    lines = [ln for ln in res.stdout.splitlines() if ln.startswith("rank ")]
-    assert len(lines) == 2 and all("same=True" in ln for ln in lines), res.stdout
+    reports = [(tmp_path / f"rank{r}.txt").read_text() for r in (0, 1)]  # (one file per rank: no interleaving)
+    assert all(t.endswith("same=True") and not t.startswith("0 ") for t in reports), reports
