@@ -27,6 +27,7 @@ import sys
 from pathlib import Path
 
 from contour_fenicsx.deploy.driver import STAGES
+from contour_fenicsx.deploy.state import read_stage_meta
 
 MANIFEST = "carry.json"
 
@@ -57,7 +58,9 @@ def _needed(work: Path) -> list[Path]:
     else:
         newest = None  # the crimp (or nothing) has finished: its state is the crimped-state file
     if newest is not None:
-        meta = json.loads((ck / f"{newest}.json").read_text())
+        meta = read_stage_meta(ck, newest)
+        if meta is None:
+            raise SystemExit(f"{ck}: the metadata of checkpoint {newest} cannot be read")
         states = sorted(ck.glob(f"{newest}.rank*of{meta['ranks']}.pkl"))
         if len(states) != int(meta["ranks"]):
             raise SystemExit(f"{ck}: checkpoint {newest} has {len(states)} of its {meta['ranks']} state files")
@@ -71,19 +74,23 @@ def _needed(work: Path) -> list[Path]:
 def pack(work: Path, dest: Path) -> None:
     """Copy what a resume of ``work`` needs into ``dest`` (replacing an earlier pack there)."""
     files = _needed(work)
-    if dest.exists():
-        if not (dest / MANIFEST).is_file():
-            raise SystemExit(f"{dest} exists and is not a carried run; choose another folder")
-        shutil.rmtree(dest)
-    dest.mkdir(parents=True)
+    if dest.exists() and not (dest / MANIFEST).is_file():
+        raise SystemExit(f"{dest} exists and is not a carried run; choose another folder")
+    tmp = dest.with_name(dest.name + ".packing")  # written whole, then put in place: never a half pack
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
     entries = []
     for rel in files:
         data = (work / rel).read_bytes()
         stored = Path(str(rel) + ".gz")
-        (dest / stored).parent.mkdir(parents=True, exist_ok=True)
-        (dest / stored).write_bytes(gzip.compress(data, compresslevel=6, mtime=0))
+        (tmp / stored).parent.mkdir(parents=True, exist_ok=True)
+        (tmp / stored).write_bytes(gzip.compress(data, compresslevel=6, mtime=0))
         entries.append({"path": str(rel), "stored": str(stored), "bytes": len(data), "sha256": _sha(data)})
-    (dest / MANIFEST).write_text(json.dumps({"files": entries}, indent=1) + "\n")
+    (tmp / MANIFEST).write_text(json.dumps({"files": entries}, indent=1) + "\n")
+    if dest.exists():
+        shutil.rmtree(dest)
+    tmp.rename(dest)
     total = sum((dest / e["stored"]).stat().st_size for e in entries)
     print(f"packed {len(entries)} files of {work} into {dest} ({total / 1e6:.1f} MB)")
 
