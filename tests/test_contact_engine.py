@@ -512,3 +512,43 @@ def test_exclusions_agree_on_ranks_whose_hash_seeds_differ(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     reports = [(tmp_path / f"rank{r}.txt").read_text() for r in (0, 1)]  # (one file per rank: no interleaving)
     assert all(t.endswith("same=True") and not t.startswith("0 ") for t in reports), reports
+
+
+@pytest.mark.mpi
+@pytest.mark.timeout(60, method="thread")  # a rank stuck in a collective does not see a signal
+def test_summary_agrees_when_only_some_ranks_hold_an_empty_record_set(comm):
+    """The summary's reductions are collective: a rank holding a record set with no rows must not skip them.
+
+    The engine drops empty record sets, but ``ContactState.from_engine`` takes any;
+    here the last rank holds an empty wire-catheter set and one wire-wire point, the
+    others a wire-wire point each. Every rank must report the same summary (a rank
+    skipping a pair type the others reduce would pair up the wrong collectives, or hang).
+    """
+    from types import SimpleNamespace
+
+    from contour_fenicsx.contact import _kernels as K
+    from contour_fenicsx.contact.engine import RecordSet
+    from contour_fenicsx.contact.output import ContactState
+
+    def record(n: int, pair_type: str, *, gap: float = -1e-4, tn: float = 0.5) -> RecordSet:
+        fi = np.zeros((n, K.N_FINFO))
+        ii = np.zeros((n, K.N_IINFO), dtype=np.int64)
+        fi[:, K.FI_GAP], fi[:, K.FI_TN], fi[:, K.FI_WEIGHT], fi[:, K.FI_ZONE] = gap, tn, 1.0, 1.0
+        ii[:, K.II_KIND], ii[:, K.II_STICK] = K.KIND_POINT, 1
+        return RecordSet(nodes=np.zeros((n, 4), dtype=np.int64), R=np.zeros((n, 12)), J=np.zeros((n, 12, 12)),
+                         finfo=fi, iinfo=ii, keys=np.arange(n, dtype=np.int64), pair_type=pair_type)
+
+    recs = [record(1, "wire-wire", gap=-1e-4 * (comm.rank + 1))]
+    if comm.rank == comm.size - 1:
+        recs.append(record(0, "wire-catheter"))
+    eng = SimpleNamespace(comm=comm, laws=default_laws(wire_radius_mm=0.0125), walls=[], n_wires=2, tri_nodes=[],
+                          x=np.zeros((0, 3)), cand_ww=np.zeros((0, 2)), cand_wall=[], stats={"evaluations": 3})
+    summary = ContactState.from_engine(eng, recs).summary
+    everyone = comm.allgather(summary)
+    assert all(s == everyone[0] for s in everyone)
+    pairs = summary["pairs"]
+    assert pairs["wire-wire"]["active_points"] == comm.size
+    assert pairs["wire-wire"]["normal_force_N"] == pytest.approx(0.5 * comm.size)
+    assert pairs["wire-wire"]["max_penetration_mm"] == pytest.approx(1e-4 * comm.size)
+    assert pairs["wire-catheter"]["active_points"] == 0  # held (empty) on one rank: listed, with zeros
+    assert "wire-wall" not in pairs  # held by none

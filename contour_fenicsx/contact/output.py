@@ -92,7 +92,9 @@ class ContactState:
             zone_weight=fi[:, K.FI_ZONE],
         )
         summary: dict = {"pairs": {}}
-        names = sorted(set(eng.laws.pair_types()) | set(ptype.tolist()))
+        # the loop below is collective: every rank must walk the same names and skip the same ones
+        local_types = {r.pair_type for r in recs}
+        names = sorted(set(eng.laws.pair_types()).union(*comm.allgather(sorted(local_types | set(ptype.tolist())))))
         fn = st.normal_force_N
         ft = np.linalg.norm(st.tangential_force_N, axis=1) if len(fn) else np.zeros(0)
         # penalty energy sum(weight * eps/2 <-g>^2) (eq. 11; C1 onset: see penalty_potential)
@@ -110,7 +112,7 @@ class ContactState:
         for name in names:
             m = ptype == name
             n_act = comm.allreduce(int(m.sum()), op=MPI.SUM)
-            if n_act == 0 and name not in {r.pair_type for r in recs}:
+            if n_act == 0 and not comm.allreduce(name in local_types, op=MPI.LOR):
                 continue
             pen = float((-st.gap_mm[m] * st.zone_weight[m]).max()) if m.any() else 0.0
             summary["pairs"][name] = {
