@@ -178,7 +178,8 @@ def test_resuming_reproduces_the_approach_and_follows_the_rules(staged, capsys):
     # so may the linear algebra's (no converged state changes) and the Newton safeguards (the iterates' path
     # alone), at any stage, with the physics checked still
     for key, value in (("mumps_ordering", "metis"), ("contact_tangent_chunk", 512),
-                       ("max_translation_update_wire_radii", 0.5), ("free_translation_update_wire_radii", 2.0)):
+                       ("max_translation_update_wire_radii", 0.5), ("free_translation_update_wire_radii", 2.0),
+                       ("crimp_predictor", False), ("blooming_predictor", False)):
         _prepare_checkpoints(ck, preset("quick", **dict(base, friction="r", **{key: value})), resume=True, comm=comm)
     with pytest.raises(InputError, match="release_height_mm: 1.0 there, 1.5 now\\); use"):
         _prepare_checkpoints(ck, preset("quick", **dict(base, release_height_mm=1.5, mumps_ordering="amd")),

@@ -505,8 +505,10 @@ class Deployment:
         system.fade_out_reactions(own, reaction, t=T, fade_time_s=0.5 * p.crimp_settle_time_s)
         if resuming:
             self._resume_crimp(self._pending)
+        system.use_predictor = p.crimp_predictor
         self._run_stage("crimp", T + p.crimp_settle_time_s, p.crimp_settle_time_s / 10,
                         dt_initial=p.crimp_settle_time_s / 100, record=rec)
+        system.use_predictor = False
         # the whole stage, building the coupled system included
         rec.wall_time_s = wall0 + time.perf_counter() - tic
         self._finish(rec)

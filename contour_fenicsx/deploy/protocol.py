@@ -194,6 +194,14 @@ class DeploymentParameters:
         blooming_predictor: Start each Newton solve of the blooming from the
             last accepted increment scaled to the step
             (:meth:`~contour_fenicsx.deploy.system.DeviceSystem.predict`).
+        crimp_predictor: Start each Newton solve of the crimp's settling
+            against the catheter (stage 0, part two) from the last accepted
+            increment scaled to the step. There the wires spring out against
+            the lumen as the held shape's reactions fade, and from the
+            committed shape the stiffness-proportional damping force jumps by
+            twice its value: on the `full` device (two ranks) the first
+            residuals grew from 75 to 272 N while the step fell from 1e-4 to
+            1e-5 s, and most steps were cut.
         settle_predictor: Start each Newton solve of the settling in the
             anatomy (stage 1) from the last accepted increment scaled to the
             step. The crimped device is still creeping there under the
@@ -296,6 +304,7 @@ class DeploymentParameters:
     blooming_predictor: bool = True
     approach_predictor: bool = True
     settle_predictor: bool = True
+    crimp_predictor: bool = True
     pole_contact_ramp_mm: float = 1.0
     contact_geometric_tangent: bool = False
     wall_tangent_per_step: bool = True
@@ -365,8 +374,8 @@ class DeploymentParameters:
             raise InputError(f"newton_line_search must be basic, bt, l2 or cp, got {self.newton_line_search!r}")
         if not (isinstance(self.newton_extra_iterations, int) and self.newton_extra_iterations >= 0):
             raise InputError(f"newton_extra_iterations must be an integer >= 0, got {self.newton_extra_iterations!r}")
-        for n in ("blooming_predictor", "approach_predictor", "settle_predictor", "contact_geometric_tangent",
-                  "wall_tangent_per_step", "freeze_idle_wall"):
+        for n in ("blooming_predictor", "approach_predictor", "settle_predictor", "crimp_predictor",
+                  "contact_geometric_tangent", "wall_tangent_per_step", "freeze_idle_wall"):
             if not isinstance(getattr(self, n), bool):
                 raise InputError(f"DeploymentParameters.{n} must be True or False, got {getattr(self, n)!r}")
         if not (isinstance(self.output_every, int) and self.output_every >= 1):

@@ -39,10 +39,12 @@ RELEASE_ONLY = frozenset({"friction", "d1_damping_factor", "release_time_s", "ma
 #: evaluated): they change no converged state beyond round-off, so a run may resume with other values at any
 #: stage (e.g. checkpoints written before these parameters existed).
 LINEAR_ALGEBRA_ONLY = frozenset({"mumps_ordering", "contact_tangent_chunk"})
-#: Safeguards of the Newton iterations (how far one iteration may move a wire vertex): they change the path of
-#: the iterates, not the equations that a converged step satisfies, so a run may resume with other values at any
-#: stage (a long run that is found to need fewer iterations need not start again). The change is logged.
-NEWTON_PATH_ONLY = frozenset({"max_translation_update_wire_radii", "free_translation_update_wire_radii"})
+#: Safeguards and initial guesses of the Newton iterations (how far one iteration may move a wire vertex, where
+#: it starts): they change the path of the iterates, not the equations that a converged step satisfies, so a run
+#: may resume with other values at any stage (a long run that is found to need fewer iterations need not start
+#: again). The change is logged.
+NEWTON_PATH_ONLY = frozenset({"max_translation_update_wire_radii", "free_translation_update_wire_radii",
+                              "crimp_predictor", "settle_predictor", "approach_predictor", "blooming_predictor"})
 
 
 def parse_overrides(items: list[str]) -> dict:
