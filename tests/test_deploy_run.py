@@ -106,6 +106,18 @@ def test_the_stages_up_to_the_approach_write_their_outputs_and_checkpoints(stage
     stages = [r["stage"] for r in rows]
     assert [s for i, s in enumerate(stages) if i == 0 or s != stages[i - 1]] == STAGES_FAST
     assert m["n_steps"] == sum(m["stages"][s]["steps"] for s in STAGES_FAST)
+    # the time in the system's parts, per stage and in total; the crimp's drive (the beam alone) is not timed
+    parts = ("solve_s", "linear_s", "assembly_s", "contact_s", "commit_s")
+    for s in STAGES_FAST:
+        rec = m["stages"][s]
+        assert sorted(rec["timers_s"]) == sorted(parts) and 0 < rec["timers_s"]["linear_s"] < rec["timers_s"]["solve_s"]
+        assert 0 < rec["timers_s"]["solve_s"] <= rec["timed_wall_time_s"] <= rec["wall_time_s"]
+    for k in parts:
+        assert m["timers_s"][k] == pytest.approx(sum(m["stages"][s]["timers_s"][k] for s in STAGES_FAST))
+    assert m["stages"]["crimp"]["timed_wall_time_s"] < m["stages"]["crimp"]["wall_time_s"]
+    assert m["timed_wall_time_s"] == pytest.approx(sum(m["stages"][s]["timed_wall_time_s"] for s in STAGES_FAST))
+    # this sitting's own: the last system's (built for the settling), so less than the total
+    assert m["timers_this_run_s"]["solve_s"] < m["timers_s"]["solve_s"]
     for s in ("settle", "approach"):  # one row per step (the crimp's drive onto its shape has no rows)
         assert stages.count(s) == m["stages"][s]["steps"]
     assert 0 < stages.count("crimp") < m["stages"]["crimp"]["steps"]
@@ -220,6 +232,9 @@ def test_a_run_stopped_inside_a_stage_resumes_from_its_partial_checkpoint(staged
     assert _deploy_code(run, anatomy, "--stop-after", "approach", "--max-wall-time", "0", "--resume") == 75
     second = json.loads((ck / "crimp.partial.json").read_text())
     assert second["record"]["steps"] == first["record"]["steps"] + 1
+    # the stage's timers go on across the sittings
+    assert second["record"]["timers_s"]["solve_s"] > first["record"]["timers_s"]["solve_s"] > 0
+    assert second["record"]["timed_wall_time_s"] > first["record"]["timed_wall_time_s"]
     assert second["t"] > first["t"] and len(second["history"]) == len(first["history"]) + 1
     assert _deploy(run, anatomy, "--stop-after", "crimp", "--resume")["stopped_after"] == "crimp"
     assert (ck / "crimp.json").is_file() and not list(ck.glob("*.partial.*")) and not list(ck.glob("settle*"))
@@ -233,6 +248,11 @@ def test_a_run_stopped_inside_a_stage_resumes_from_its_partial_checkpoint(staged
     assert json.loads((ck / "settle.partial.json").read_text())["record"]["steps"] == 2
     m2 = _deploy(run, anatomy, "--stop-after", "approach", "--resume")
     assert not list(ck.glob("*.partial.*"))
+    # every sitting's time is counted, not only this one's
+    for s in STAGES_FAST:
+        assert m2["stages"][s]["timers_s"]["solve_s"] > 0
+    assert m2["timers_s"]["solve_s"] == pytest.approx(sum(m2["stages"][s]["timers_s"]["solve_s"] for s in STAGES_FAST))
+    assert m2["timers_s"]["solve_s"] > m2["timers_this_run_s"]["solve_s"] + m2["stages"]["crimp"]["timers_s"]["solve_s"] / 2
     with open(out / "history.csv") as f, open(run / "history.csv") as g:
         a, b = list(csv.DictReader(f)), list(csv.DictReader(g))
     if comm.size > 1:

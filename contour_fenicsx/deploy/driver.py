@@ -67,7 +67,15 @@ TIP_BEHIND_HUB_MM = 1.0
 
 @dataclass
 class StageRecord:
-    """Time span, steps and Newton iterations of one stage."""
+    """Time span, steps and Newton iterations of one stage.
+
+    ``timers_s``: the coupled system's time in each part over the stage
+    (the keys of :attr:`DeviceSystem.timers`: Newton solves, linear solves,
+    assembly, contact, commits), summed over the sittings of a resumed run;
+    ``timed_wall_time_s``: the wall time they cover (the crimp's drive onto
+    the crimped shape solves the beam alone and is not covered; nor are the
+    sittings of checkpoints written before these fields existed).
+    """
 
     name: str
     t_start: float
@@ -77,6 +85,8 @@ class StageRecord:
     newton_iterations: int = 0
     wall_time_s: float = 0.0
     forced_steps: int = 0
+    timers_s: dict = field(default_factory=dict)
+    timed_wall_time_s: float = 0.0
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -328,7 +338,11 @@ class Deployment:
                               accept_below_dt=self.p.forced_step_below_s)
         tic = time.perf_counter()
         n0 = system.newton_iterations
+        timers0 = dict(system.timers)
         last_log = [time.perf_counter()]
+
+        def timers() -> dict:  # the stage's timers with this segment's share so far
+            return {k: rec.timers_s.get(k, 0.0) + v - timers0.get(k, 0.0) for k, v in system.timers.items()}
 
         def on_step(r):
             info = system.info(r)
@@ -349,7 +363,8 @@ class Deployment:
                               "A_contact=%.3g mm^2, penetration %.2e mm", name, r.t, t1, rec.steps, r.dt,
                               r.iterations, row["u_tip_mm"], row["A_contact_mm2"], row["max_penetration_mm"])
             self._after_step(name, rec, t=r.t, segment=seg, t_segment_start=t_seg, t1=t1, dt_next=stepper.dt,
-                             wall_s=time.perf_counter() - tic, newton=system.newton_iterations - n0)
+                             wall_s=time.perf_counter() - tic, newton=system.newton_iterations - n0,
+                             timers=timers())
 
         stepper = AdaptiveStepper(system, opts, label=f"deploy {name}", on_step=on_step)
         try:
@@ -365,12 +380,15 @@ class Deployment:
         self.t = t1
         rec.t_end = t1
         rec.newton_iterations += system.newton_iterations - n0
-        rec.wall_time_s += time.perf_counter() - tic
+        rec.timers_s = timers()
+        elapsed = time.perf_counter() - tic
+        rec.wall_time_s += elapsed
+        rec.timed_wall_time_s += elapsed
         return rec
 
     # ------------------------------------------------------------ partial checkpoints
     def _after_step(self, name: str, rec: StageRecord, *, t: float, segment: int, t_segment_start: float,
-                    t1: float, dt_next: float, wall_s: float, newton: int) -> None:
+                    t1: float, dt_next: float, wall_s: float, newton: int, timers: dict) -> None:
         """After an accepted step: a partial checkpoint when one is due, and the stop (collective)."""
         ck = self.checkpoint_dir
         save, stop = self._due(partial=ck is not None)
@@ -378,6 +396,8 @@ class Deployment:
             r = rec.as_dict()
             r["wall_time_s"] += wall_s
             r["newton_iterations"] += newton
+            r["timers_s"] = timers
+            r["timed_wall_time_s"] += wall_s
             done = [x.name for x in self.records]
             meta = {"t": t, "segment": segment, "t_segment_start": t_segment_start, "t1": t1, "dt_next": dt_next,
                     "record": r, "after": done[-1] if done else None,

@@ -132,6 +132,10 @@ def deployment_metrics(dep) -> dict:
     n = np.asarray(dep.anatomy.neck.normal, float)
     st = system.contact.state().summary
     ke = system.kinetic_energy()
+    timers: dict = {}  # every stage's, over all sittings (this rank's)
+    for r in dep.records:
+        for k, v in r.timers_s.items():
+            timers[k] = timers.get(k, 0.0) + v
     return {
         "eta_cov": cov["eta_cov"],
         "g_max_mm": cov["g_max"],
@@ -166,7 +170,9 @@ def deployment_metrics(dep) -> dict:
         "rim_contact_tolerance_mm": RIM_TOLERANCE_WIRE_RADII * dep.r_wire,
         "active_pairs_final": {k: int(v["active_points"]) for k, v in st["pairs"].items()},
         "size_warning": dep.size_warning,
-        "timers_s": dict(system.timers),
+        "timers_s": timers,
+        "timed_wall_time_s": float(sum(r.timed_wall_time_s for r in dep.records)),
+        "timers_this_run_s": dict(system.timers),
         "wall_frozen_steps": int(system.wall_frozen_steps),
         "wall_thaws": int(system.wall_thaws),
         "ranks": dep.comm.size,
