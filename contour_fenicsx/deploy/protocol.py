@@ -200,8 +200,8 @@ class DeploymentParameters:
             the lumen as the held shape's reactions fade, and from the
             committed shape the stiffness-proportional damping force jumps by
             twice its value: on the `full` device (two ranks) the first
-            residuals grew from 75 to 272 N while the step fell from 1e-4 to
-            1e-5 s, and most steps were cut.
+            residuals grew from 75 to 343 N while the step fell from 1e-4 to
+            1e-5 s, and 7 of its first 25 step attempts diverged.
         settle_predictor: Start each Newton solve of the settling in the
             anatomy (stage 1) from the last accepted increment scaled to the
             step. The crimped device is still creeping there under the
