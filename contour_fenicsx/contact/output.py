@@ -94,7 +94,7 @@ class ContactState:
         summary: dict = {"pairs": {}}
         # the loop below is collective: every rank must walk the same names and skip the same ones
         local_types = {r.pair_type for r in recs}
-        names = sorted(set(eng.laws.pair_types()).union(*comm.allgather(sorted(local_types | set(ptype.tolist())))))
+        names = sorted(set(eng.laws.pair_types()).union(*comm.allgather(sorted(local_types))))
         fn = st.normal_force_N
         ft = np.linalg.norm(st.tangential_force_N, axis=1) if len(fn) else np.zeros(0)
         # penalty energy sum(weight * eps/2 <-g>^2) (eq. 11; C1 onset: see penalty_potential)
