@@ -208,6 +208,40 @@ def test_resuming_reproduces_the_approach_and_follows_the_rules(staged, capsys):
         assert _deploy(again, anatomy, "--resume", "--stop-after", "approach", "--friction", "r")["friction"] == "r"
 
 
+@pytest.mark.mpi
+def test_each_stage_solves_with_its_own_predictor_and_hands_it_back_off(staged, monkeypatch):
+    """The settling runs without its predictor (switched off on resuming) and the approach with the rigid one;
+    no flag outlives its stage."""
+    from contour_fenicsx.deploy.system import DeviceSystem
+
+    comm, root, anatomy, out, m = staged
+    again = _copy_before(out, root / "predictors", "settle")
+    if comm.rank == 0:  # (the settling and the approach run again)
+        for f in (again / "checkpoints").glob("approach*"):
+            f.unlink()
+    comm.barrier()
+    seen, left = [], []
+    step, destroy = DeviceSystem._step, DeviceSystem.destroy
+
+    def spy_step(self, t, dt, **kw):
+        seen.append((t - 0.5 * dt, self.use_predictor, self.rigid_prediction))  # (t ends the step)
+        return step(self, t, dt, **kw)
+
+    def spy_destroy(self):
+        left.append((self.use_predictor, self.rigid_prediction))
+        return destroy(self)
+
+    monkeypatch.setattr(DeviceSystem, "_step", spy_step)
+    monkeypatch.setattr(DeviceSystem, "destroy", spy_destroy)
+    m2 = _deploy(again, anatomy, "--resume", "--stop-after", "approach", "--set", "settle_predictor=false")
+    st = m2["stages"]
+    flags = {name: {(u, r) for t, u, r in seen if st[name]["t_start"] < t < st[name]["t_end"]}
+             for name in ("settle", "approach")}
+    assert flags == {"settle": {(False, False)}, "approach": {(True, True)}}
+    assert len(seen) >= m2["stages"]["settle"]["steps"] + m2["stages"]["approach"]["steps"]
+    assert left and set(left) == {(False, False)}
+
+
 def _deploy_code(out: Path, anatomy: Path, *extra: str) -> int:
     from contour_fenicsx.cli import main
 

@@ -307,9 +307,14 @@ class Deployment:
 
     # ------------------------------------------------------------------ stepping
     def _run_stage(self, name: str, t1: float, dt_max: float, *, record: StageRecord,
-                   dt_initial: float | None = None) -> StageRecord:
+                   dt_initial: float | None = None, predictor: bool = False,
+                   rigid_prediction: bool = False) -> StageRecord:
         """Step the system from ``self.t`` to ``t1``; the figures are added to the stage's ``record`` (the
         caller finishes it).
+
+        ``predictor`` starts each step's Newton solve from the last increment and ``rigid_prediction``
+        (with it) from a rigid translation by the hub's increment (:meth:`DeviceSystem.predict`); both hold
+        for this call only and are off again when it returns or raises.
 
         The calls of one stage are its *segments* (the blooming: the pusher's path, then the hold). A run
         resumed from a partial checkpoint skips the segments that had ended before it was written (``self.t``
@@ -367,6 +372,8 @@ class Deployment:
                              timers=timers())
 
         stepper = AdaptiveStepper(system, opts, label=f"deploy {name}", on_step=on_step)
+        system.use_predictor = bool(predictor)
+        system.rigid_prediction = bool(predictor and rigid_prediction)
         try:
             stepper.run(self.t, t1)
         except ConvergenceError as exc:
@@ -377,6 +384,8 @@ class Deployment:
                 f"deployment stage {name!r} diverged at t={system.beam.t:.6g} s: {exc}. The last good state is "
                 f"{last}. Try more device damping (rayleigh_alpha_per_s), a larger contact smoothing "
                 f"(contact_smoothing_wire_radii) or a smaller dt_min_s", diagnostics=exc.diagnostics) from exc
+        finally:
+            system.use_predictor = system.rigid_prediction = False
         self.t = t1
         rec.t_end = t1
         rec.newton_iterations += system.newton_iterations - n0
@@ -525,10 +534,8 @@ class Deployment:
         system.fade_out_reactions(own, reaction, t=T, fade_time_s=0.5 * p.crimp_settle_time_s)
         if resuming:
             self._resume_crimp(self._pending)
-        system.use_predictor = p.crimp_predictor
         self._run_stage("crimp", T + p.crimp_settle_time_s, p.crimp_settle_time_s / 10,
-                        dt_initial=p.crimp_settle_time_s / 100, record=rec)
-        system.use_predictor = False
+                        dt_initial=p.crimp_settle_time_s / 100, record=rec, predictor=p.crimp_predictor)
         # the whole stage, building the coupled system included
         rec.wall_time_s = wall0 + time.perf_counter() - tic
         self._finish(rec)
@@ -655,9 +662,7 @@ class Deployment:
         rec = self._stage_record("settle")
         t1 = rec.t_start + self.p.settle_time_s
         s.t["settle"] = (rec.t_start, t1)
-        self.system.use_predictor = self.p.settle_predictor
-        self._run_stage("settle", t1, self.p.settle_time_s / 4, record=rec)
-        self.system.use_predictor = False
+        self._run_stage("settle", t1, self.p.settle_time_s / 4, record=rec, predictor=self.p.settle_predictor)
         self._finish(rec)
 
     def approach(self) -> None:
@@ -666,9 +671,8 @@ class Deployment:
         T = self.p.approach_time_s
         rec = self._stage_record("approach")
         s.t["approach"] = (rec.t_start, rec.t_start + T)
-        self.system.use_predictor = self.system.rigid_prediction = self.p.approach_predictor
-        self._run_stage("approach", rec.t_start + T, self.p.axial_step_mm * 10 * T / s.approach_mm, record=rec)
-        self.system.use_predictor = self.system.rigid_prediction = False
+        self._run_stage("approach", rec.t_start + T, self.p.axial_step_mm * 10 * T / s.approach_mm, record=rec,
+                        predictor=self.p.approach_predictor, rigid_prediction=True)
         self._finish(rec)
 
     def blooming(self) -> None:
@@ -686,10 +690,9 @@ class Deployment:
         t0 = rec.t_start
         s.t["blooming"] = (t0, t0 + T)
         travel = abs(s.blooming_hub_mm - s.blooming_tip_mm)  # tip travel relative to the device
-        self.system.use_predictor = self.p.blooming_predictor
         self._run_stage("blooming", t0 + T, self.p.axial_step_mm * T / travel,
-                        dt_initial=0.1 * self.p.axial_step_mm * T / travel, record=rec)
-        self.system.use_predictor = False
+                        dt_initial=0.1 * self.p.axial_step_mm * T / travel, record=rec,
+                        predictor=self.p.blooming_predictor)
         if self.p.hold_time_s > 0:
             # the pusher stops at its final position; the device comes to rest with the hub held
             H = self.p.hold_time_s
@@ -728,9 +731,8 @@ class Deployment:
         if not self._resuming("release"):  # (a resumed release has its hub freed and laws set by run())
             self._release_hub()
             self._release_laws()
-        # Newton from the committed state: the last increment is the pusher's, a poor guess once the hub
-        # is free (and a run resumed from the blooming checkpoint must take the same path)
-        system.use_predictor = False
+        # (no predictor: Newton from the committed state; the last increment is the pusher's, a poor guess
+        # once the hub is free, and a run resumed from the blooming checkpoint must take the same path)
         if self.case.added_damping:
             system.beam.set_damping(RayleighDamping(alpha_per_s=p.rayleigh_alpha_per_s * p.d1_damping_factor,
                                                     beta_s=p.rayleigh_beta_s))
