@@ -1,8 +1,11 @@
-"""Provenance shared by the benchmark scripts: the commit they ran on."""
+"""Provenance shared by the benchmark scripts: the commit and the machine they ran on."""
 
 from __future__ import annotations
 
+import os
+import platform
 import subprocess
+import sys
 from pathlib import Path
 
 
@@ -18,3 +21,19 @@ def git_commit(*, short: bool = False) -> str | None:
     except (OSError, subprocess.CalledProcessError):
         return None
     return out.stdout.strip() or None
+
+
+def machine() -> dict:
+    """The machine a measurement ran on: platform, Python, CPU count and model, and the load average now.
+
+    Call it when the measurement starts: a load average well above zero then says that other work shared
+    the machine.
+    """
+    info = {"platform": platform.platform(), "python": sys.version.split()[0], "cpus": os.cpu_count()}
+    try:
+        with open("/proc/cpuinfo") as f:
+            info["cpu"] = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        info["cpu"] = platform.processor() or None
+    info["load_average_at_start"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+    return info

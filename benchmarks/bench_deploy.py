@@ -7,8 +7,8 @@
 ``--anatomy sphere`` is the sphere-on-tube of the tests (sphere radius 3 mm on a tube of radius 1.5 mm,
 edge 0.6 mm); ``I``, ``II``, ``III`` are the bundled cases. Recorded: the run's ``metrics.json`` (eqs.
 16-18, equilibrium, per-stage steps, Newton iterations and wall time, time in linear solves, assembly,
-contact and commits), the number of wires and ranks, the commit, the total wall time and the peak
-resident memory of rank 0. Runs under ``mpiexec -n N`` too. Not a test: a measurement.
+contact and commits), the number of wires and ranks, the commit and machine, the total wall time and the
+peak resident memory of the largest rank. Runs under ``mpiexec -n N`` too. Not a test: a measurement.
 
 A run longer than one sitting (the ``full`` device) keeps its folder with ``--work DIR`` and stops with a
 partial checkpoint after ``--max-wall-time`` seconds (exit status 75); the same command again resumes it.
@@ -25,13 +25,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import resource
 import tempfile
 import time
 from pathlib import Path
 
-from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
+from _provenance import git_commit, machine  # benchmarks/_provenance.py (scripts run from this folder)
 
 import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
 from mpi4py import MPI
@@ -55,6 +54,7 @@ def main() -> None:
                          "record (steps, Newton iterations, wall time) comes with it")
     args = ap.parse_args()
     commit = git_commit()  # before the run: HEAD may move while it goes on
+    host = machine()  # (its load average says whether the machine was quiet when the sitting began)
     if args.max_wall_time is not None and args.work is None:
         ap.error("--max-wall-time needs --work (the stopped run must be kept to be resumed)")
     comm = MPI.COMM_WORLD
@@ -94,16 +94,25 @@ def main() -> None:
         metrics = json.loads((folder / "run" / "metrics.json").read_text()) if code == 0 else None
         peak_mb = comm.allreduce(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, op=MPI.MAX)
         this = {"commit": commit, "exit_code": code, "wall_time_s": wall, "peak_rss_mb_per_rank": peak_mb,
-                "resumed": "--resume" in cmd}
+                "resumed": "--resume" in cmd, "machine": host}
         runs = [this]
         if args.work is not None:  # the earlier sittings of this run come first
             log = folder / "bench_invocations.json"
             runs = (json.loads(log.read_text()) if log.is_file() else []) + runs
             if comm.rank == 0:
                 log.write_text(json.dumps(runs, indent=1))
-    shown = [c for c in cmd if not c.startswith(str(folder)) and c != "--resume"
-             and not (args.crimped_state is not None and c == str(args.crimped_state.resolve()))]
-    doc = {"benchmark": "bench_deploy", "commit": commit, "ranks": comm.size, "machine": platform.processor(),
+    # the command as run, with the run's folder named as given (--work) or as "TMP" (a temporary one)
+    where = str(args.work) if args.work is not None else "TMP"
+    shown = []
+    for c in cmd:
+        if c == "--resume":
+            continue
+        if args.crimped_state is not None and c == str(args.crimped_state.resolve()):
+            c = str(args.crimped_state)
+        elif c.startswith(str(folder)):
+            c = where + c[len(str(folder)):]
+        shown.append(c)
+    doc = {"benchmark": "bench_deploy", "commit": commit, "ranks": comm.size, "machine": host,
            "command": "contour-fenicsx " + " ".join(shown), "complete": code == 0,
            "exit_code": code, "wall_time_s": sum(r["wall_time_s"] for r in runs),
            "peak_rss_mb_per_rank": max(r["peak_rss_mb_per_rank"] for r in runs), "invocations": runs,

@@ -25,12 +25,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import platform
 import tempfile
 import time
 from pathlib import Path
 
-from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
+from _provenance import git_commit, machine  # benchmarks/_provenance.py (scripts run from this folder)
 
 import numpy as np
 
@@ -192,6 +191,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "release.json")
     args = ap.parse_args()
     commit = git_commit()  # before the run: HEAD may move while it goes on
+    host = machine()
     comm = MPI.COMM_WORLD
     configure(rank=comm.rank)  # progress of the stages on stderr
     over = {"wires_per_layer": args.wires_per_layer, "proximal_zone_half_angle_deg": args.proximal_zone_deg,
@@ -214,7 +214,7 @@ def main() -> None:
                       f"{r['steps']} steps, {r['cuts']} cuts, {r['newton_iterations']} its; {r['stop'][:80]}", flush=True)
     rec = meta["records"][0]
     doc = {
-        "benchmark": "bench_release", "commit": commit, "ranks": comm.size, "machine": platform.processor(),
+        "benchmark": "bench_release", "commit": commit, "ranks": comm.size, "machine": host,
         "wires_per_layer": args.wires_per_layer, "proximal_zone_half_angle_deg": params.proximal_zone_half_angle_deg, "n_wires": 2 * args.wires_per_layer,
         "catheter_radius_mm": params.catheter_radius_mm, "tip_speed_mm_per_s": TIP_SPEED_MM_PER_S,
         "budget_s": args.budget_s, "contact_smoothing_wire_radii": params.contact_smoothing_wire_radii,
