@@ -3,10 +3,13 @@
 
 from __future__ import annotations
 
+import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
+
+# isort: split
+
 import json
 from pathlib import Path
 
-import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
 from mpi4py import MPI
 
 

@@ -11,6 +11,10 @@ the minimum of ``--repeat`` runs (the machine is shared: take minima).
 
 from __future__ import annotations
 
+import contour_fenicsx  # noqa: F401  (dolfinx_solver first)
+
+# isort: split
+
 import argparse
 import json
 import os
@@ -21,8 +25,6 @@ import time
 from pathlib import Path
 
 from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
-
-import contour_fenicsx  # noqa: F401  (dolfinx_solver first)
 
 
 def _min_time(fn, repeat: int):

@@ -23,6 +23,10 @@ its normals, the unloaded residual, then the hub clamped and gravity applied (ti
 
 from __future__ import annotations
 
+import contour_fenicsx  # noqa: F401  (dolfinx_solver first)
+
+# isort: split
+
 import argparse
 import json
 import math
@@ -32,11 +36,8 @@ import sys
 import time
 from pathlib import Path
 
-from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
-
 import numpy as np
-
-import contour_fenicsx  # noqa: F401  (dolfinx_solver first)
+from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
 
 SOLVERS = {
     "lu-nd": {"linear_solver": "lu", "ordering": "nd"},

@@ -31,6 +31,10 @@ are the minimum of ``--repeat`` runs. Writes
 
 from __future__ import annotations
 
+import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
+
+# isort: split
+
 import argparse
 import json
 import math
@@ -40,14 +44,11 @@ import sys
 import time
 from pathlib import Path
 
-from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
-
-import numpy as np
-
-import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
 import dolfinx
 import dolfinx.fem.petsc
+import numpy as np
 import ufl
+from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
 from mpi4py import MPI
 from petsc4py import PETSc
 

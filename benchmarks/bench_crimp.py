@@ -22,6 +22,10 @@ stage is from the time targets of issue 7 (see docs/deploy.md).
 
 from __future__ import annotations
 
+import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
+
+# isort: split
+
 import argparse
 import dataclasses
 import json
@@ -29,11 +33,8 @@ import platform
 import time
 from pathlib import Path
 
-from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
-
 import numpy as np
-
-import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
+from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
 from mpi4py import MPI
 
 from contour_fenicsx.beam.model import BeamModel, NewmarkParameters, RayleighDamping

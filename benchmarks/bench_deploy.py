@@ -23,6 +23,10 @@ wall times, and says ``"complete": false`` until the deployment has finished.
 
 from __future__ import annotations
 
+import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
+
+# isort: split
+
 import argparse
 import json
 import resource
@@ -31,8 +35,6 @@ import time
 from pathlib import Path
 
 from _provenance import git_commit, machine  # benchmarks/_provenance.py (scripts run from this folder)
-
-import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
 from mpi4py import MPI
 
 

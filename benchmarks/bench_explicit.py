@@ -29,6 +29,10 @@ Runs on one rank.
 
 from __future__ import annotations
 
+import contour_fenicsx  # noqa: F401  (dolfinx_solver first)
+
+# isort: split
+
 import argparse
 import json
 import math
@@ -38,16 +42,13 @@ import sys
 import time
 from pathlib import Path
 
-from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
-
 import numpy as np
-
-import contour_fenicsx  # noqa: F401  (dolfinx_solver first)
+from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
 
 HERE = Path(__file__).resolve().parent
 
 
-def _csr(A) -> "scipy.sparse.csr_matrix":  # noqa: F821
+def _csr(A) -> scipy.sparse.csr_matrix:  # noqa: F821
     import scipy.sparse as sp
 
     ip, ix, a = A.getValuesCSR()
@@ -69,9 +70,8 @@ def _largest(K, M=None) -> float:
 
 
 def run(*, preset_name: str, record: Path) -> dict:
-    from mpi4py import MPI
-
     import dolfinx.fem.petsc
+    from mpi4py import MPI
     from petsc4py import PETSc
 
     from contour_fenicsx.beam.model import BeamModel, NewmarkParameters, RayleighDamping

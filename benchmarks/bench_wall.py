@@ -25,6 +25,10 @@ Two parts, both written to ``--out`` (default ``benchmarks/results/wall.json``):
 
 from __future__ import annotations
 
+import contour_fenicsx  # noqa: F401  (dolfinx_solver first)
+
+# isort: split
+
 import argparse
 import json
 import math
@@ -36,10 +40,6 @@ import time
 from pathlib import Path
 
 from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
-
-import numpy as np
-
-import contour_fenicsx  # noqa: F401  (dolfinx_solver first)
 
 FORMULATIONS = {
     "hhj-p1": {"degree": 1, "bending": "hhj"},

@@ -7,6 +7,10 @@ Writes ``benchmarks/results/braid_facts.json`` and prints it.
 
 from __future__ import annotations
 
+import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
+
+# isort: split
+
 import json
 import math
 import sys
@@ -14,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 
-import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
 from contour_fenicsx.meshes import braid as b
 
 

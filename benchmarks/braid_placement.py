@@ -11,6 +11,10 @@ diagnostics times (minimum of ``--repeat`` runs). Writes
 
 from __future__ import annotations
 
+import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
+
+# isort: split
+
 import argparse
 import json
 import os
@@ -21,7 +25,6 @@ from pathlib import Path
 
 from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
 
-import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
 from contour_fenicsx.meshes.braid import BraidParameters, braid_geometry
 from contour_fenicsx.meshes.braid_diagnostics import braid_diagnostics
 

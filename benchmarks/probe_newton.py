@@ -17,11 +17,13 @@ benchmark: its output is read, not recorded.
 
 from __future__ import annotations
 
+import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
+
+# isort: split
+
 import sys
 
 import numpy as np
-
-import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
 from mpi4py import MPI
 
 from contour_fenicsx.deploy import system as S

@@ -20,6 +20,10 @@ a case whose run failed is recorded with its exit status and the end of its log,
 
 from __future__ import annotations
 
+import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
+
+# isort: split
+
 import argparse
 import json
 import platform
@@ -28,8 +32,6 @@ import time
 from pathlib import Path
 
 from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
-
-import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
 from _studies import deploy, log_tail, run_metrics  # benchmarks/_studies.py
 from mpi4py import MPI
 

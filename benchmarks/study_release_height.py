@@ -20,6 +20,10 @@ a test.
 
 from __future__ import annotations
 
+import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
+
+# isort: split
+
 import argparse
 import csv
 import json
@@ -28,8 +32,6 @@ import time
 from pathlib import Path
 
 from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
-
-import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
 from _studies import deploy, log_tail, run_metrics  # benchmarks/_studies.py
 from mpi4py import MPI
 

@@ -126,7 +126,8 @@ class Anatomy:
 
     def axis_room_mm(self) -> float:
         """Distance from the neck centre along the neck normal to the sac wall (mm): the room ahead of a
-        catheter that comes in on the neck axis. ``nan`` without a neck or when the axis misses the sac."""
+        catheter that comes in on the neck axis. ``nan`` without a neck or when the axis misses the sac.
+        """
         if self.neck is None:
             return float("nan")
         hits = ray_crossings(self.points, self.triangles[self.cell_tags == tags.SAC], self.neck.center,

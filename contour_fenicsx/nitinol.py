@@ -150,7 +150,7 @@ def _update_fibres(eps, xi_n, s_n, sig_n, P, sig, tan, xi, s, sig_out):
 
 @numba.njit(cache=True)
 def _update_sections(strain, fy, fz, fw, xi_n, s_n, sig_n, P, stress, tangent, xi, s, sig_out):
-    """strain (m, 3) = (Gamma_1, K_2, K_3) per section; fibres (k,) coordinates/weights."""
+    """Strain (m, 3) = (Gamma_1, K_2, K_3) per section; fibres (k,) coordinates/weights."""
     m = strain.shape[0]
     k = fy.shape[0]
     for q in range(m):

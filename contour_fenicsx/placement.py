@@ -225,7 +225,8 @@ def fast_placement(geometry, anatomy, *, params: FastPlacementParameters | None 
 
 def wall_gaps(points: np.ndarray, anatomy, *, wire_radius_mm: float, wall_thickness_mm: float) -> np.ndarray:
     """Gap of each point's wire surface to the wall surface (distance to the
-    mid-surface minus ``r_wire + t/2``; negative = penetration), mm."""
+    mid-surface minus ``r_wire + t/2``; negative = penetration), mm.
+    """
     from scipy.spatial import cKDTree
 
     from contour_fenicsx.contact import _kernels as K

@@ -35,10 +35,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-import contour_fenicsx  # first: it imports dolfinx_solver, which dolfinx and petsc4py need before them
 from mpi4py import MPI
 
+import contour_fenicsx  # first: it imports dolfinx_solver, which dolfinx and petsc4py need before them
 from contour_fenicsx import tags
 from contour_fenicsx.contact.laws import FRICTION_CASES
 from contour_fenicsx.deploy.driver import STAGES

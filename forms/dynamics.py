@@ -15,8 +15,6 @@ The same expressions apply to rotation increments written as vectors
 from __future__ import annotations
 
 
-
-
 def newmark_acceleration(increment, v_n, a_n, dt, beta):
     """Acceleration at ``t_{n+1}`` from the increment ``u - u_n`` (UFL)."""
     return (increment - dt * v_n) / (beta * dt**2) - (1.0 - 2.0 * beta) / (2.0 * beta) * a_n

@@ -435,7 +435,8 @@ def _build_case_ii(gmsh, p: CaseIIParameters, h: float, name: str, source: dict)
 
 def _ellipsoid_offset_for_chord(semi, rot, axis, apex, chord: float) -> float:
     """Distance s along ``axis`` from ``apex`` of the ellipsoid centre so that the
-    line {apex + x e_x} cuts it in a chord of length ``chord``."""
+    line {apex + x e_x} cuts it in a chord of length ``chord``.
+    """
     ex = np.array([1.0, 0.0, 0.0])
 
     def chord_of(s):

@@ -483,7 +483,8 @@ class BraidParameters:
 
     def _profile(self, R: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Meridian samples of a layer with outer-layer shape and radius R:
-        f, centreline, surface normal and the over/under taper."""
+        f, centreline, surface normal and the over/under taper.
+        """
         f = np.linspace(1e-6, 0.5 - 1e-6, 4001)
         law = dict(R=R, A_r=self.radial_amplitude_ratio * (self._outer_radius or R),
                    W_r=float(self.radial_frequency), p_r=float(self.radial_exponent))
@@ -578,7 +579,8 @@ def _wire_length_estimate(params: BraidParameters) -> float:
 
 def _reparametrization(f, *, phase, law, weave, zones):
     """``g(f) = f + taper * shift / |dc/df|``: the base-curve parameter at which
-    the (tapered) eq. 5 point ``x_i(f)`` lies, to first order in the shift."""
+    the (tapered) eq. 5 point ``x_i(f)`` lies, to first order in the shift.
+    """
     f = np.asarray(f, dtype=float)
     w = distal_taper(f, distal_half_angle=zones["distal_half_angle"]) * weave_shift(f, phase=phase, **weave)
     speed = np.linalg.norm(base_centerline_derivative(f, phase=phase, **law), axis=-1)
@@ -624,7 +626,7 @@ def wire_points(f: npt.ArrayLike, *, params: BraidParameters, wire: npt.ArrayLik
 
 
 def _solve_base_parameter(g_target, *, phase, law, weave, zones, iterations: int = 60):
-    """f with ``g(f) = g_target`` (fixed point; |dg/df - 1| < 1/2 is validated)."""
+    """F with ``g(f) = g_target`` (fixed point; |dg/df - 1| < 1/2 is validated)."""
     g_target = np.asarray(g_target, dtype=float)
     f = g_target.copy()
     for _ in range(iterations):
@@ -700,7 +702,7 @@ class RigidTransform:
         object.__setattr__(self, "translation", t)
 
     @classmethod
-    def about_axis(cls, axis, angle_rad: float, *, centre=(0.0, 0.0, 0.0)) -> "RigidTransform":
+    def about_axis(cls, axis, angle_rad: float, *, centre=(0.0, 0.0, 0.0)) -> RigidTransform:
         """Rotation by ``angle_rad`` (right-handed) about the line through ``centre`` along ``axis``."""
         k = np.asarray(axis, dtype=float)
         nk = float(np.linalg.norm(k))
@@ -713,7 +715,7 @@ class RigidTransform:
         return cls(R, c - R @ c)
 
     @classmethod
-    def aligning(cls, source, target, *, translation=(0.0, 0.0, 0.0)) -> "RigidTransform":
+    def aligning(cls, source, target, *, translation=(0.0, 0.0, 0.0)) -> RigidTransform:
         """The shortest rotation taking direction ``source`` to ``target``, then ``translation``."""
         a = np.asarray(source, dtype=float)
         b = np.asarray(target, dtype=float)
@@ -731,7 +733,7 @@ class RigidTransform:
             R = cls.about_axis(v, math.atan2(float(np.linalg.norm(v)), c)).rotation
         return cls(R, np.asarray(translation, dtype=float))
 
-    def then(self, other: "RigidTransform") -> "RigidTransform":
+    def then(self, other: RigidTransform) -> RigidTransform:
         """The transform that applies ``self`` first, then ``other``."""
         return RigidTransform(other.rotation @ self.rotation, other.rotation @ self.translation + other.translation)
 
@@ -828,7 +830,7 @@ class BraidGeometry:
         cosang = (v @ self.axis) / np.linalg.norm(v, axis=-1)
         return np.arccos(np.clip(cosang, -1.0, 1.0))
 
-    def transformed(self, transform: RigidTransform) -> "BraidGeometry":
+    def transformed(self, transform: RigidTransform) -> BraidGeometry:
         """A copy moved rigidly by ``transform`` (points, directions, centre, axis, poles)."""
         T = transform
         return dataclasses.replace(
@@ -839,7 +841,8 @@ class BraidGeometry:
 
 def _tables(params: BraidParameters, wires: np.ndarray, f0: float, f1: float, n: int):
     """Dense samples of several wires (one layer) on [f0, f1]: f ``(n,)`` and
-    cumulative arc length ``(n_wires, n)``."""
+    cumulative arc length ``(n_wires, n)``.
+    """
     fs = np.linspace(f0, f1, n)
     xs = wire_points(fs[None, :], params=params, wire=wires[:, None])
     seg = np.linalg.norm(np.diff(xs, axis=1), axis=2)
@@ -869,7 +872,8 @@ def _crossing_breakpoints(params: BraidParameters, layer: int) -> np.ndarray:
 
 def _wire_parameters(params: BraidParameters, layer: int, tables) -> list[tuple[np.ndarray, np.ndarray, float]]:
     """Vertex parameters (increasing from 0 to 1, with 1/2) and cell-midpoint
-    parameters (arc-length midpoints) of every wire of ``layer``."""
+    parameters (arc-length midpoints) of every wire of ``layer``.
+    """
     N = params.wires_per_layer
     wires = layer * N + np.arange(N)
     (fa, sa), (fb, sb) = tables
@@ -912,7 +916,8 @@ def _wire_parameters(params: BraidParameters, layer: int, tables) -> list[tuple[
 
 def _curve_tangent(params: BraidParameters, wire: int, f: np.ndarray) -> np.ndarray:
     """Unit tangent of the wire curve (increasing f) by central differences;
-    one-sided at the ends and, from f > 1/2, at the distal-pole cusp."""
+    one-sided at the ends and, from f > 1/2, at the distal-pole cusp.
+    """
     h = 1e-7
     cusp = np.abs(f - 0.5) < 1e-12
     fa = np.where(cusp, 0.5, np.clip(f - h, 0.0, 1.0))
@@ -1056,7 +1061,8 @@ class BraidMesh:
 
     def summary(self) -> dict[str, Any]:
         """The JSON summary (collective): counts and lengths from the
-        distributed mesh, clearance and crossings from the diagnostics."""
+        distributed mesh, clearance and crossings from the diagnostics.
+        """
         from mpi4py import MPI
 
         comm = self.comm
@@ -1092,7 +1098,8 @@ class BraidMesh:
 
     def transform(self, transform: RigidTransform) -> None:
         """Move the whole braid rigidly (collective, in place): mesh
-        coordinates, normals, tangents, centre, axis, poles, rank-0 geometry."""
+        coordinates, normals, tangents, centre, axis, poles, rank-0 geometry.
+        """
         T = transform
         x = self.mesh.geometry.x
         x[:] = T.apply(x)

@@ -253,7 +253,8 @@ def triangle_components(triangles: np.ndarray, *, cut_edges: np.ndarray | None =
 
 def ray_crossings(points: np.ndarray, triangles: np.ndarray, origin, direction) -> np.ndarray:
     """Sorted distances ``s > 0`` at which the ray ``origin + s d`` (``d`` the unit ``direction``) crosses the
-    triangles (Moller-Trumbore; a crossing on or next to a shared edge is counted by both triangles)."""
+    triangles (Moller-Trumbore; a crossing on or next to a shared edge is counted by both triangles).
+    """
     d = np.asarray(direction, float)
     nd = float(np.linalg.norm(d))
     if not (np.isfinite(nd) and nd > 0):

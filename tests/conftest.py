@@ -3,14 +3,16 @@ run by ``tools/test`` under ``mpiexec -n 2``."""
 
 from __future__ import annotations
 
+import contour_fenicsx  # noqa: F401  (imports dolfinx_solver before dolfinx)
+
+# isort: split
+
 import contextlib
 import shutil
 import tempfile
 from pathlib import Path
 
 import pytest
-
-import contour_fenicsx  # noqa: F401  (imports dolfinx_solver before dolfinx)
 from mpi4py import MPI
 
 

@@ -3,16 +3,15 @@ sides of the Taylor switch, and consistency of the assembled Jacobian."""
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
-import contour_fenicsx  # noqa: F401
 import dolfinx
 import dolfinx.fem.petsc
+import numpy as np
+import pytest
 import ufl
 from mpi4py import MPI
 from scipy.spatial.transform import Rotation
 
+import contour_fenicsx  # noqa: F401
 from contour_fenicsx.beam import _so3
 from contour_fenicsx.beam.fields import flatten
 from contour_fenicsx.beam.meshes import END, START, curve_mesh, helix

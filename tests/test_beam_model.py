@@ -5,10 +5,9 @@ from __future__ import annotations
 
 import math
 
+import dolfinx
 import numpy as np
 import pytest
-
-import dolfinx
 from mpi4py import MPI
 
 from contour_fenicsx.beam import _so3
@@ -256,8 +255,9 @@ def test_inelastic_curvature_and_field_stiffness_hooks(comm):
     """The superelasticity hooks: an inelastic curvature K_p = (0, 0, 2 pi / L) makes a
     clamped, unloaded wire roll into a stress-free circle; a stiffness given as a
     quadrature field (EI doubled) halves the curvature under an end moment."""
-    from contour_fenicsx.beam.fields import QuadratureField
     import ufl
+
+    from contour_fenicsx.beam.fields import QuadratureField
 
     wm = curve_mesh(comm, straight_line([0, 0, 0], [1, 0, 0]), 20)
     sec = BeamSection(EA_N=1e4, GA2_N=1e4, GA3_N=1e4, GJ_Nmm2=1.0, EI2_Nmm2=1.0, EI3_Nmm2=1.0)

@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from contour_fenicsx.beam import START, END, BeamModel, BeamSection, curve_mesh
+from contour_fenicsx.beam import END, START, BeamModel, BeamSection, curve_mesh
 from contour_fenicsx.beam.meshes import straight_line
 from contour_fenicsx.beam.superelastic import SuperelasticWires
 from contour_fenicsx.materials import NitinolParameters

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
+import dolfinx
 import numpy as np
 import pytest
-
-import dolfinx
 from mpi4py import MPI
 
 from contour_fenicsx.errors import InputError

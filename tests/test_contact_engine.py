@@ -10,11 +10,10 @@ commit/snapshot/restore, output, and bad input.
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
 import dolfinx
 import dolfinx.fem.petsc
+import numpy as np
+import pytest
 import ufl
 from mpi4py import MPI
 

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
+import dolfinx
 import numpy as np
 import pytest
-
-import dolfinx
-from mpi4py import MPI
 
 from contour_fenicsx.beam.model import BeamModel
 from contour_fenicsx.beam.sections import BeamSection

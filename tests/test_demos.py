@@ -22,7 +22,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-
 DEMOS = Path(__file__).resolve().parent.parent / "demos"
 #: The fast mode, spelled out (``--fast`` is its shorthand, tested separately).
 FAST = ["--wires-per-layer", "4", "--stop-after", "approach", "--set", "crimp_settle_time_s=0.0005"]

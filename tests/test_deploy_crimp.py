@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from mpi4py import MPI
 
 from contour_fenicsx.deploy.crimp import CrimpTarget

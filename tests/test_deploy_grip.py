@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from mpi4py import MPI
 
 from contour_fenicsx.deploy.grip import CatheterGrip, smoothstep

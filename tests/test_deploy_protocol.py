@@ -4,8 +4,13 @@ from __future__ import annotations
 
 import pytest
 
-from contour_fenicsx.deploy.protocol import CATHETER_0021_RADIUS_MM, CATHETER_0027_RADIUS_MM, PRESETS, \
-    DeploymentParameters, preset
+from contour_fenicsx.deploy.protocol import (
+    CATHETER_0021_RADIUS_MM,
+    CATHETER_0027_RADIUS_MM,
+    PRESETS,
+    DeploymentParameters,
+    preset,
+)
 from contour_fenicsx.errors import InputError
 
 

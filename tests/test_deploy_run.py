@@ -29,7 +29,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from mpi4py import MPI
 
 from contour_fenicsx.anatomy import save_anatomy

@@ -263,8 +263,8 @@ def _by_input_index(comm, beam, values):
 def test_crimped_state_reloads_onto_a_rigidly_placed_braid(comm):
     """The crimped-state file (any rank count) loads onto the moved braid: positions move rigidly,
     strain and kinetic energy are unchanged."""
-    from pathlib import Path
     import tempfile
+    from pathlib import Path
 
     from contour_fenicsx.deploy.state import load_beam_state, save_beam_state
     from contour_fenicsx.meshes.braid import RigidTransform

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
 import dolfinx
 import dolfinx.fem.petsc
+import numpy as np
+import pytest
 import ufl
 from mpi4py import MPI
 from petsc4py import PETSc

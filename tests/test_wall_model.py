@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
 import basix.ufl
 import dolfinx
+import numpy as np
+import pytest
 import ufl
 from mpi4py import MPI
 

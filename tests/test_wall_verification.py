@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import math
 
+import dolfinx
 import numpy as np
 import pytest
-
-import dolfinx
 import ufl
 from mpi4py import MPI
 

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 import basix.ufl
 import dolfinx
+import numpy as np
 import ufl
 
 

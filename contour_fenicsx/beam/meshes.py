@@ -11,10 +11,9 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-import numpy as np
-
 import basix.ufl
 import dolfinx
+import numpy as np
 from mpi4py import MPI
 
 from contour_fenicsx.errors import InputError

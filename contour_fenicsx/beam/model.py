@@ -27,10 +27,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 import dolfinx
 import dolfinx.fem.petsc
+import numpy as np
 import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
@@ -42,8 +41,14 @@ from contour_fenicsx.errors import ConvergenceError, InputError
 from contour_fenicsx.forms import beam as fb
 from contour_fenicsx.forms.dynamics import newmark_acceleration, newmark_update, newmark_velocity
 from contour_fenicsx.log import get_logger
-from contour_fenicsx.solvers import (JIT_WAIT, AdaptiveStepper, NonlinearSolver, SolveReport, SolverOptions,
-                                     StepperOptions)
+from contour_fenicsx.solvers import (
+    JIT_WAIT,
+    AdaptiveStepper,
+    NonlinearSolver,
+    SolveReport,
+    SolverOptions,
+    StepperOptions,
+)
 
 Amplitude = Callable[[float], float]
 VertexSelection = int | Callable[[np.ndarray], np.ndarray] | np.ndarray
@@ -69,7 +74,7 @@ class NewmarkParameters:
             )
 
     @classmethod
-    def from_spectral_radius(cls, rho_inf: float) -> "NewmarkParameters":
+    def from_spectral_radius(cls, rho_inf: float) -> NewmarkParameters:
         """Damped Newmark with high-frequency spectral radius about ``rho_inf`` in [0, 1]."""
         from contour_fenicsx.forms.dynamics import damped_newmark_parameters
 
@@ -410,7 +415,8 @@ class BeamModel:
 
     def translation_dofs(self) -> np.ndarray:
         """``(n_vertices, 3)``: for each local mesh vertex (owned first, then ghosts),
-        the local indices of ``u_x, u_y, u_z`` in ``w.x.array`` (rotations follow at +3..+5)."""
+        the local indices of ``u_x, u_y, u_z`` in ``w.x.array`` (rotations follow at +3..+5).
+        """
         return (6 * self._vertex_node[:, None] + np.arange(3)[None, :]).astype(np.int32)
 
     def vertex_positions(self) -> np.ndarray:
@@ -419,7 +425,8 @@ class BeamModel:
 
     def vertex_rotations(self) -> np.ndarray:
         """Total rotation (relative to the reference) of each local vertex, ``(n_vertices, 3, 3)``,
-        including the current increment ``dtheta``."""
+        including the current increment ``dtheta``.
+        """
         nodes = self._vertex_node
         th = self.w.x.array.reshape(-1, 6)[nodes, 3:]
         return _so3.expm(th) @ self.Q_nodes[nodes]
@@ -442,7 +449,8 @@ class BeamModel:
 
     def contributions(self) -> list:
         """Non-UFL hooks a Newton solver of a system containing this beam must run
-        (pass them in ``contributions=`` of a coupled :class:`NonlinearSolver`)."""
+        (pass them in ``contributions=`` of a coupled :class:`NonlinearSolver`).
+        """
         return list(self._hooks)
 
     def set_section_stiffness(self, C_N=None, C_M=None, C_NM=None) -> None:
@@ -450,7 +458,8 @@ class BeamModel:
         stiffness, or 3x3 tensors), e.g. quadrature fields of a phase fraction for
         a superelastic law, and optionally set a 3x3 force-moment coupling
         ``C_NM``; inelastic strains go into :attr:`Gamma_p` and :attr:`K_p`.
-        The forms are rebuilt at the next solve."""
+        The forms are rebuilt at the next solve.
+        """
         for name, C in (("C_N", C_N), ("C_M", C_M)):
             if C is not None and C.ufl_shape not in ((3,), (3, 3)):
                 raise InputError(f"{name} must be a 3-vector (diagonal) or a 3x3 tensor, got shape {C.ufl_shape}")
@@ -1026,7 +1035,8 @@ class BeamModel:
 
     def stress_resultants(self) -> tuple[np.ndarray, np.ndarray]:
         """Spatial force ``n`` (N) and moment ``m`` (N mm) at the stiffness quadrature points,
-        ``(cells, points, 3)`` each (local cells, owned first)."""
+        ``(cells, points, 3)`` each (local cells, owned first).
+        """
         if getattr(self, "_stress_expr", None) is None:
             G, K, Lam = self.strains()
             N, M = fb.material_stress_resultants(G, K, self.C_N, self.C_M, self.Gamma_p.function, self.K_p.function,

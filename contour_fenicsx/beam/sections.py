@@ -98,7 +98,7 @@ class BeamSection:
         material: NitinolParameters | None = None,
         *,
         shear_coefficient: float | None = None,
-    ) -> "BeamSection":
+    ) -> BeamSection:
         """A solid round wire of the austenite's elastic constants.
 
         Args:
@@ -132,7 +132,7 @@ class BeamSection:
         density_tonne_mm3: float = 0.0,
         shear_coefficient: float = 5.0 / 6.0,
         torsion_constant_mm4: float | None = None,
-    ) -> "BeamSection":
+    ) -> BeamSection:
         """A solid rectangle, ``width`` along ``e2`` and ``height`` along ``e3``.
 
         ``torsion_constant_mm4`` defaults to the polar moment ``(b h^3 + h b^3)/12``

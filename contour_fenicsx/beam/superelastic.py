@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import numpy as np
 
-
 from contour_fenicsx.beam.fields import QuadratureField, flatten
 from contour_fenicsx.errors import InputError
 from contour_fenicsx.materials import NitinolParameters

@@ -18,7 +18,7 @@ import numpy as np
 from mpi4py import MPI
 
 from contour_fenicsx.beam import _so3
-from contour_fenicsx.beam.meshes import START, END, curve_mesh, helix, helix_length, straight_line
+from contour_fenicsx.beam.meshes import END, START, curve_mesh, helix, helix_length, straight_line
 from contour_fenicsx.beam.model import BeamModel
 from contour_fenicsx.beam.references import (
     elastica_tip_load,

@@ -7,12 +7,11 @@ another rank go through PETSc's stash and reach their owner at assembly.
 
 from __future__ import annotations
 
+import dolfinx.fem.petsc
 import numba
 import numpy as np
 from llvmlite import binding as _llvm
 from numba import njit
-
-import dolfinx.fem.petsc
 from petsc4py import PETSc
 
 _llvm.load_library_permanently(str(dolfinx.fem.petsc.get_petsc_lib()))

@@ -21,9 +21,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-import numpy as np
-
 import dolfinx
+import numpy as np
 
 from contour_fenicsx.errors import InputError
 
@@ -201,7 +200,7 @@ class WireBody(ContactBody):
             self.excluded_nodes[str(key)] = np.union1d(prev, loc).astype(np.int64)
 
     @classmethod
-    def from_model(cls, beam, *, radius_mm, **kwargs) -> "WireBody":
+    def from_model(cls, beam, *, radius_mm, **kwargs) -> WireBody:
         """The wires of a :class:`~contour_fenicsx.beam.model.BeamModel` (its ``w`` and ``translation_dofs()``).
 
         Pass ``wire_ids`` (the braid's ``wire`` cell tags) and the exclusions
@@ -241,7 +240,7 @@ class SurfaceBody(ContactBody):
         self.thickness_mm = float(thickness_mm)
 
     @classmethod
-    def from_model(cls, wall, *, thickness_mm: float | None = None, **kwargs) -> "SurfaceBody":
+    def from_model(cls, wall, *, thickness_mm: float | None = None, **kwargs) -> SurfaceBody:
         """The wall of a :class:`~contour_fenicsx.wall.model.WallModel` (its ``U``, its thickness)."""
         t = wall.parameters.thickness_mm if thickness_mm is None else thickness_mm
         return cls(wall.U, thickness_mm=t, **_model_kwargs(wall, kwargs))

@@ -755,7 +755,8 @@ class ContactContribution:
 
     def nodal_forces(self) -> np.ndarray:
         """Contact force on every contact node (N_nodes, 3), N, summed over ranks, at the bodies' current
-        state (collective)."""
+        state (collective).
+        """
         from mpi4py import MPI
 
         self.prepare()  # the unknowns may have changed since the last evaluation (e.g. a restored state)
@@ -777,7 +778,8 @@ class ContactContribution:
     def nodes_near_contact(self) -> np.ndarray:
         """``(n_nodes,)`` bool, all ranks: contact nodes in a candidate pair or an active record at the current
         iterate (collective). A node outside it has nothing within the skin of its position at the last
-        candidate build (pole-zone exclusions count as nothing)."""
+        candidate build (pole-zone exclusions count as nothing).
+        """
         from mpi4py import MPI
 
         self.prepare()

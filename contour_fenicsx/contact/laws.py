@@ -92,11 +92,11 @@ class ContactLaw:
         mu = 0.0 if math.isinf(self.mu) else float(self.mu)
         return float(eps), float(self.tangential_ratio), mu, bool(self.sticks)
 
-    def with_friction(self, mu: float, *, stick_only: bool = False) -> "ContactLaw":
+    def with_friction(self, mu: float, *, stick_only: bool = False) -> ContactLaw:
         """A copy with another friction coefficient."""
         return replace(self, mu=mu, stick_only=stick_only)
 
-    def scaled(self, factor: float) -> "ContactLaw":
+    def scaled(self, factor: float) -> ContactLaw:
         """A copy with both normal penalties multiplied by ``factor``."""
         if not (math.isfinite(factor) and factor > 0):
             raise InputError(f"penalty scale factor must be positive, got {factor!r}")

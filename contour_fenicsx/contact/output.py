@@ -11,9 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
-
 import dolfinx
+import numpy as np
 
 from contour_fenicsx.contact import _kernels as K
 from contour_fenicsx.contact.laws import penalty_potential
@@ -73,7 +72,7 @@ class ContactState:
         return self.weight[:, None] * self.tangential_traction
 
     @classmethod
-    def from_engine(cls, eng, recs) -> "ContactState":
+    def from_engine(cls, eng, recs) -> ContactState:
         """Build from the engine's record sets (collective: the summary reduces)."""
         from mpi4py import MPI
 

@@ -20,10 +20,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import numpy as np
-
 import basix.ufl
 import dolfinx
+import numpy as np
 import ufl
 from mpi4py import MPI
 

@@ -20,23 +20,21 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import numpy as np
-
 import dolfinx
+import numpy as np
 import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
 from contour_fenicsx.contact.bodies import SurfaceBody, WireBody
 from contour_fenicsx.contact.engine import ContactContribution, ContactOptions
-from contour_fenicsx.contact.laws import WIRE_RIGID, WIRE_WALL, WIRE_WIRE, ContactLaw, ContactLaws, default_laws
+from contour_fenicsx.contact.laws import WIRE_RIGID, WIRE_WALL, WIRE_WIRE, default_laws
 from contour_fenicsx.contact.obstacles import Cylinder, Plane
 from contour_fenicsx.contact.reference_models import (
     cable_residual,
     membrane_foundation_residual,
     polyline_mesh,
     rectangle_surface,
-    timoshenko_residual,
 )
 from contour_fenicsx.errors import ConvergenceError, InputError
 from contour_fenicsx.materials import NitinolParameters

@@ -52,7 +52,7 @@ class CrimpTarget:
     summary: dict
 
     @classmethod
-    def from_braid(cls, bm, *, lumen_radius_mm: float, gap_mm: float = 0.005) -> "CrimpTarget":
+    def from_braid(cls, bm, *, lumen_radius_mm: float, gap_mm: float = 0.005) -> CrimpTarget:
         """Build from a ``build_braid_mesh(..., merge_hub=True)`` result (collective; geometry on rank 0)."""
         comm = bm.comm
         payload = None

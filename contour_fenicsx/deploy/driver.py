@@ -35,19 +35,22 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-
 from mpi4py import MPI
 
 from contour_fenicsx.beam.model import BeamModel, NewmarkParameters, RayleighDamping
 from contour_fenicsx.beam.sections import BeamSection
-from contour_fenicsx.contact import (WIRE_CATHETER, WIRE_WALL, WIRE_WIRE, CatheterLumen, ContactOptions,
-                                     default_laws)
+from contour_fenicsx.contact import WIRE_CATHETER, WIRE_WALL, WIRE_WIRE, CatheterLumen, ContactOptions, default_laws
 from contour_fenicsx.contact.laws import friction_case
 from contour_fenicsx.deploy.crimp import CrimpTarget, drive_onto_crimped_shape
 from contour_fenicsx.deploy.grip import CatheterGrip
 from contour_fenicsx.deploy.protocol import DeploymentParameters
-from contour_fenicsx.deploy.state import (load_beam_state, load_stage_checkpoint, read_stage_meta, save_beam_state,
-                                          save_stage_checkpoint)
+from contour_fenicsx.deploy.state import (
+    load_beam_state,
+    load_stage_checkpoint,
+    read_stage_meta,
+    save_beam_state,
+    save_stage_checkpoint,
+)
 from contour_fenicsx.deploy.system import DeviceSystem
 from contour_fenicsx.errors import ConvergenceError, InputError
 from contour_fenicsx.log import get_logger
@@ -855,7 +858,8 @@ class Deployment:
 
     def _read_partial(self, stage: str, *, after: str | None) -> dict | None:
         """The partial checkpoint of ``stage`` if it continues the finished stage ``after`` (``None``: the
-        crimp's, which continues nothing) (collective)."""
+        crimp's, which continues nothing) (collective).
+        """
         meta = read_stage_meta(self.checkpoint_dir, f"{stage}.partial") if self.comm.rank == 0 else None
         meta = self.comm.bcast(meta, root=0)
         if meta is None:

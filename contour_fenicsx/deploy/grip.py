@@ -31,7 +31,6 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-
 from mpi4py import MPI
 from petsc4py import PETSc
 

@@ -14,10 +14,8 @@ itself), for comparison with earlier results.
 
 from __future__ import annotations
 
-
-import numpy as np
-
 import dolfinx
+import numpy as np
 from mpi4py import MPI
 
 from contour_fenicsx.metrics import neck_coverage, rim_gaps, rim_patches

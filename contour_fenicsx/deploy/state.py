@@ -23,9 +23,8 @@ import json
 import pickle
 from pathlib import Path
 
-import numpy as np
-
 import dolfinx
+import numpy as np
 
 from contour_fenicsx.errors import InputError
 from contour_fenicsx.io.checkpoint import load_checkpoint, save_checkpoint

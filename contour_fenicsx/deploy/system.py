@@ -24,10 +24,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-
 from mpi4py import MPI
 
-from contour_fenicsx.contact import (CatheterLumen, ContactContribution, ContactOptions, SurfaceBody, WireBody)
+from contour_fenicsx.contact import CatheterLumen, ContactContribution, ContactOptions, SurfaceBody, WireBody
 from contour_fenicsx.contact.laws import WIRE_WALL, WIRE_WIRE, ContactLaws
 from contour_fenicsx.deploy.grip import ReactionRelease
 from contour_fenicsx.errors import InputError
@@ -268,7 +267,8 @@ class DeviceSystem:
                            fade_time_s: float) -> None:
         """Apply ``reaction`` ``(n, 3)`` on the translations of the owned local ``vertices`` as a load fading out
         over ``fade_time_s`` from ``t`` (the reaction of a removed condition, e.g. the crimp's prescribed
-        centrelines); rebuilds the solver."""
+        centrelines); rebuilds the solver.
+        """
         vertices = np.asarray(vertices, dtype=np.int64)
         if np.any(vertices >= self.beam.owned_vertices) or np.any(self._hub_mask[vertices] & self.hub_held):
             raise InputError("fade_out_reactions: owned vertices only, and not the held hub")
@@ -298,7 +298,8 @@ class DeviceSystem:
     def checkpoint_state(self) -> dict:
         """What a checkpoint file keeps: the :meth:`snapshot` and the contact search's own state
         (:meth:`~contour_fenicsx.contact.engine.ContactContribution.search_state`), so that a run resumed inside
-        a stage takes the steps of the run that wrote it."""
+        a stage takes the steps of the run that wrote it.
+        """
         return dict(self.snapshot(), search=self.contact.search_state())
 
     def restore_checkpoint(self, state: dict) -> None:
@@ -594,7 +595,8 @@ class DeviceSystem:
     def static_residual_beam(self, *, nodal_forces: np.ndarray | None = None) -> np.ndarray:
         """The beam's rows of the static residual (local dofs, nothing masked): internal forces minus contact,
         plus the catheter's grip and the fading reaction loads (collective). ``nodal_forces``: the contact's
-        :meth:`~contour_fenicsx.contact.ContactContribution.nodal_forces` if already at hand."""
+        :meth:`~contour_fenicsx.contact.ContactContribution.nodal_forces` if already at hand.
+        """
         beam = self.beam
         f = self.contact.nodal_forces() if nodal_forces is None else nodal_forces
         own_b = beam.n_nodes_owned

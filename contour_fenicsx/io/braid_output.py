@@ -51,7 +51,7 @@ def write_braid_mesh_files(braid, directory: Path) -> list[str]:
 
 
 def _wire_polydata(geometry, keep: np.ndarray | None = None):
-    """pyvista PolyData with one polyline per run of kept vertices of each wire."""
+    """Pyvista PolyData with one polyline per run of kept vertices of each wire."""
     pv = _offscreen_pyvista()
 
     keep = np.ones(geometry.n_vertices, dtype=bool) if keep is None else np.asarray(keep, dtype=bool)
@@ -83,8 +83,9 @@ def write_tube_vtp(geometry, path: Path) -> None:
 
 
 def _offscreen_pyvista():
-    """pyvista set up for off-screen rendering; without a display, VTK goes
-    straight to EGL instead of first trying (and warning about) X."""
+    """Pyvista set up for off-screen rendering; without a display, VTK goes
+    straight to EGL instead of first trying (and warning about) X.
+    """
     if not os.environ.get("DISPLAY"):
         os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
     import pyvista as pv
@@ -108,7 +109,8 @@ def _pyvista_image(meshes, *, position, focus, up, size=(800, 800)) -> np.ndarra
 def render_png(geometry, path: Path, *, summary: dict | None = None) -> None:
     """Off-screen rendering of the braid (one process): side view, meridian
     profile, view from the distal pole, close-up of the weave coloured by the
-    over/under offset."""
+    over/under offset.
+    """
     import matplotlib
 
     matplotlib.use("Agg")

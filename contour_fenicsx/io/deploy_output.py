@@ -12,9 +12,8 @@ import csv
 import io
 from pathlib import Path
 
-import numpy as np
-
 import dolfinx
+import numpy as np
 
 from contour_fenicsx.io.results import atomic_write_text
 

@@ -193,7 +193,7 @@ class ResultDir:
             shutil.rmtree(self.staging, ignore_errors=True)
         self._done = True
 
-    def __enter__(self) -> "ResultDir":
+    def __enter__(self) -> ResultDir:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:

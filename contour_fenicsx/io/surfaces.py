@@ -106,7 +106,8 @@ def read_surface(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 
 def read_points(path: str | Path) -> np.ndarray:
     """Points (n, 3) from a ``.npy`` file or a text file (``x y z`` per line,
-    separated by spaces or commas; lines starting with ``#`` are skipped)."""
+    separated by spaces or commas; lines starting with ``#`` are skipped).
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"points file {path} does not exist")

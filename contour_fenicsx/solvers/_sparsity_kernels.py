@@ -20,7 +20,8 @@ def _drop_limit(data, lo, hi, drop_tol):
 @numba.njit(cache=True)
 def kept_entries(indptr, data, diag, drop_tol):
     """Mask of the entries to keep: the diagonal, and those above ``drop_tol`` times their row's largest
-    magnitude."""
+    magnitude.
+    """
     n_rows = len(indptr) - 1
     kept = np.empty(len(data), dtype=np.bool_)
     for r in range(n_rows):

@@ -21,10 +21,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
-import numpy as np
-
 import dolfinx
 import dolfinx.fem.petsc
+import numpy as np
 import ufl
 from petsc4py import PETSc
 
@@ -58,7 +57,7 @@ class Contribution(Protocol):
     #: entries, so any matrix type works); assumed True when absent.
     adds_entries: bool
 
-    def setup(self, solver: "NonlinearSolver") -> None:
+    def setup(self, solver: NonlinearSolver) -> None:
         """Called once when attached; receives the layout and bc mask."""
 
     def prepare(self) -> None:

@@ -13,9 +13,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import numpy as np
-
 import dolfinx.fem.petsc
+import numpy as np
 from petsc4py import PETSc
 
 from contour_fenicsx.solvers._sparsity_kernels import gather_kept, kept_entries

@@ -11,9 +11,8 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 import dolfinx
+import numpy as np
 from mpi4py import MPI
 
 from contour_fenicsx.errors import InputError

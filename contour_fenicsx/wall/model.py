@@ -32,18 +32,21 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Any
 
-import numpy as np
-
 import basix.ufl
 import dolfinx
 import dolfinx.fem.petsc
+import numpy as np
 import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
 from contour_fenicsx.errors import InputError
-from contour_fenicsx.forms.dynamics import damped_newmark_parameters, newmark_acceleration, newmark_update, \
-    newmark_velocity
+from contour_fenicsx.forms.dynamics import (
+    damped_newmark_parameters,
+    newmark_acceleration,
+    newmark_update,
+    newmark_velocity,
+)
 from contour_fenicsx.forms.shell_kinematics import enclosed_volume_density, surface_kinematics
 from contour_fenicsx.forms.wall import (
     YeohShellCoefficients,

@@ -15,10 +15,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 import basix.ufl
 import dolfinx
+import numpy as np
 import ufl
 from mpi4py import MPI
 

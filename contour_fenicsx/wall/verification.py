@@ -22,9 +22,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 import dolfinx
+import numpy as np
 from mpi4py import MPI
 
 from contour_fenicsx.errors import ConvergenceError, InputError
