@@ -54,6 +54,7 @@ from petsc4py import PETSc
 
 from contour_fenicsx.contact import ContactContribution, ContactOptions, SurfaceBody, WireBody, default_laws
 from contour_fenicsx.contact.reference_models import polyline_mesh, timoshenko_residual, triangle_mesh
+from contour_fenicsx.meshes.braid import BraidParameters, braid_geometry
 from contour_fenicsx.solvers import NonlinearSolver, SolverOptions
 
 R_WIRE = 0.015
@@ -126,8 +127,6 @@ def random_network(n_segments: int, *, n_wires: int = 144, radius: float = 3.5, 
 
 def device_network(target_element_length_mm: float | None):
     """The undeployed Contour braid and a spherical wall around it."""
-    from contour_fenicsx.meshes.braid import BraidParameters, braid_geometry
-
     params = BraidParameters() if target_element_length_mm is None else BraidParameters(
         target_element_length_mm=target_element_length_mm)
     g = braid_geometry(params)

@@ -10,6 +10,13 @@ commit/snapshot/restore, output, and bad input.
 
 from __future__ import annotations
 
+import dataclasses
+import os
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
 import dolfinx
 import dolfinx.fem.petsc
 import numpy as np
@@ -21,13 +28,18 @@ from contour_fenicsx.contact import (
     CatheterLumen,
     ContactContribution,
     ContactLaws,
+    ContactOptions,
     Plane,
     SurfaceBody,
     WireBody,
     default_laws,
     nodal_fields,
 )
+from contour_fenicsx.contact import _kernels as K
+from contour_fenicsx.contact.engine import RecordSet
+from contour_fenicsx.contact.output import ContactState
 from contour_fenicsx.contact.reference_models import polyline_mesh, triangle_mesh
+from contour_fenicsx.contact.verification import run_press_pull
 from contour_fenicsx.errors import InputError
 from contour_fenicsx.solvers import NonlinearSolver, SolverOptions
 
@@ -56,7 +68,7 @@ def scene(comm, *, mu=0.3, options=None):
     r, d = R_WIRE, 2e-3
     z0 = r + 0.5 * T_WALL - d
     c70, s70 = np.cos(np.radians(70)), np.sin(np.radians(70))
-    c3, s3 = np.cos(np.radians(3)), np.sin(np.radians(3))
+    s3 = np.sin(np.radians(3))
     zc = z0 + 2 * r - d
     wires = [
         _line([0.0, 0.002, z0], [1.0, 0.004, z0], 10),  # in the groove
@@ -170,8 +182,6 @@ def test_the_gauss_newton_tangent_keeps_the_residual_and_drops_the_curvature_ter
     """geometric_tangent=False: the residual is the same, the tangent loses the t_n d2g term only: it no
     longer matches finite differences, and without friction its symmetric part is far less indefinite than
     the full tangent's (the normal turning with the sliding bodies)."""
-    from contour_fenicsx.contact import ContactOptions
-
     comm = MPI.COMM_SELF
     out = []
     for geo in (True, False):
@@ -205,8 +215,6 @@ def test_tangents_evaluated_with_the_residual_give_the_same_system_with_one_eval
     """``tangent_with_residual``: the residual and the Jacobian at an iterate are the same as with separate
     evaluations, and the kernels run once for both; with more slaves than one chunk it falls back to the
     chunked evaluation."""
-    from contour_fenicsx.contact import ContactOptions
-
     out = {}
     for name, opts in (("eager", ContactOptions(tangent_with_residual=True)),
                        ("separate", ContactOptions(tangent_with_residual=False)),
@@ -303,8 +311,6 @@ def test_output_fields_and_wall_area(scene_state):
 def test_candidates_are_reused_and_the_pattern_grows_in_place(comm):
     """A wire slid along a wall: the Verlet list is rebuilt only past half the skin,
     and new candidate pairs extend the matrix pattern during the solves."""
-    from contour_fenicsx.contact.verification import run_press_pull
-
     res = run_press_pull(comm=comm, partner="wall")
     assert res["passed"], res
     c = res["computed"]
@@ -391,8 +397,6 @@ def test_exclusions_can_change_between_steps_and_queries(comm):
 def test_wire_wire_contact_fades_in_next_to_excluded_vertices(comm):
     """With an exclusion ramp the weight of a node is the smoothstep of its distance along the wire from the
     excluded vertices, and the force of a crossing inside the ramp is scaled by the weights there."""
-    import dataclasses
-
     solver, contact, (u, w) = scene(comm)
     body = contact.wires[0]
     f_full = contact.state().summary["pairs"]["wire-wire"]["normal_force_N"]
@@ -485,11 +489,6 @@ def test_exclusions_agree_on_ranks_whose_hash_seeds_differ(tmp_path):
     each; the engine gathers every pair type's exclusions across ranks, which must pair the same pair types. Two
     ranks with different seeds (``PYTHONHASHSEED``, chosen so that the set orders differ) build the same
     wire-wire exclusions: the first 0.1 mm of two wires, and not the wire-wall ones (all vertices)."""
-    import os
-    import subprocess
-    import sys
-    from pathlib import Path
-
     if MPI.COMM_WORLD.size > 1:
         pytest.skip("starts its own two-rank run")
     order = {}
@@ -523,12 +522,6 @@ def test_summary_agrees_when_only_some_ranks_hold_an_empty_record_set(comm):
     others a wire-wire point each. Every rank must report the same summary (a rank
     skipping a pair type the others reduce would pair up the wrong collectives, or hang).
     """
-    from types import SimpleNamespace
-
-    from contour_fenicsx.contact import _kernels as K
-    from contour_fenicsx.contact.engine import RecordSet
-    from contour_fenicsx.contact.output import ContactState
-
     def record(n: int, pair_type: str, *, gap: float = -1e-4, tn: float = 0.5) -> RecordSet:
         fi = np.zeros((n, K.N_FINFO))
         ii = np.zeros((n, K.N_IINFO), dtype=np.int64)

@@ -4,10 +4,13 @@ finite differences of the residual."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from contour_fenicsx.contact import _kernels as K
+from contour_fenicsx.contact.laws import penalty_potential
 
 GX, GW = np.polynomial.legendre.leggauss(3)
 GX, GW = 0.5 * (GX + 1), 0.5 * GW
@@ -400,8 +403,6 @@ def test_smoothed_onset_is_c1_and_shifts_eq10_by_half_the_band():
 
 def test_penalty_potential_is_the_integral_of_the_normal_law():
     """d(potential)/d(penetration) = t_n for the exact and the smoothed onset (the penalty energy of the output)."""
-    from contour_fenicsx.contact.laws import penalty_potential
-
     eps, g0 = 100.0, 0.01
     p = np.linspace(-0.005, 0.05, 2001)
     for width, tn in ((0.0, eps * np.maximum(p, 0.0)),
@@ -451,3 +452,72 @@ def test_wire_wire_forces_scale_with_the_zone_weights_of_the_nodes():
     np.testing.assert_allclose(half[1], 0.25 * full[1], rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(half[3][:, K.FI_ZONE], 0.25)
     assert np.abs(none[1]).max(initial=0.0) == 0.0
+
+
+# ------------------------------------------------------ recorded records
+RECORDED = Path(__file__).parent / "data" / "contact_kernels_recorded.npz"
+RECORD_FIELDS = ("nodes", "R", "J", "finfo", "iinfo", "keys")
+
+
+def _recorded_wire_wire(angle_deg, bend, mu, stick_only, g0, varying_zone):
+    rng = np.random.default_rng(3)
+    x, P = _two_wires(angle_deg, rng, n=6, h=0.25, bend=bend)
+    pn, pc, pw, po, pper, pprev, pnext, pown, prad, plen = P
+    xn = x + rng.normal(0, 0.01, x.shape)
+    cand = np.array([[i, j] for i in range(len(pn)) for j in range(len(pn)) if pw[i] == 0 and pw[j] == 1])
+    keys = np.array([(s * 2 + 1) * 4 + slot for s in range(len(pn)) for slot in range(4)], dtype=np.int64)
+    tau = rng.normal(0, 0.3, (len(keys), 3))
+    node_w = rng.uniform(0.2, 1.3, len(x)) if varying_zone else np.ones(len(x))
+    return K.eval_wire_wire_pieces(x, xn, pn, pc, pw, prad, plen, pprev, pnext, cand, GX, GW, 100.0, 50.0, 0.5, mu,
+                                   stick_only, g0, S_LO, S_HI, 2, 4, keys, tau, True, node_w)
+
+
+def _recorded_wall(which, mu, g0):
+    rng = np.random.default_rng(4)
+    x, tris, xn = _wall_case(which, rng)
+    cand = np.array([[0, t] for t in range(len(tris))])
+    keys = np.array([(0 * 3 + 2) * 5 + 1 + g for g in range(3)], dtype=np.int64)
+    tau = rng.normal(0, 0.2, (3, 3))
+    return K.eval_wire_wall(x, xn, np.array([[0, 1]]), np.array([0.1]), np.array([1.0]), tris, 0.05, cand, GX, GW,
+                            100.0, 0.7, mu, False, 2, 3, 5, keys, tau, True, g0)
+
+
+def _recorded_obstacle(which, mu, g0):
+    otype, prm, x = OBSTACLES[which]
+    x = np.asarray(x, float)
+    rng = np.random.default_rng(5)
+    xn = x + rng.normal(0, 0.01, x.shape)
+    keys = np.array([1 + g for g in range(3)], dtype=np.int64)
+    tau = rng.normal(0, 0.2, (3, 3))
+    return K.eval_wire_obstacle(x, xn, np.array([[0, 1]]), np.array([0.05]), np.array([1.0]), np.array([0]), otype,
+                                prm, np.array([0.01, -0.02, 0.005]), GX, GW, 100.0, 0.7, mu, False, 0, 1, 5, keys, tau,
+                                True, g0)
+
+
+RECORDED_CASES = {
+    "ww_blend": lambda: _recorded_wire_wire(15.0, 0.4, 0.3, False, 0.05, True),
+    "ww_point_stick": lambda: _recorded_wire_wire(70.0, 0.0, 100.0, False, 0.0, False),
+    "ww_line_stick_only": lambda: _recorded_wire_wire(3.0, 0.0, 0.0, True, 0.0, True),
+    "wall_groove_single": lambda: _recorded_wall("groove", 0.3, 0.0)[0],
+    "wall_groove_blended": lambda: _recorded_wall("groove", 0.3, 0.0)[1],
+    "wall_edge": lambda: _recorded_wall("edge", 0.3, 0.05)[0],
+    "obstacle_catheter_tip": lambda: _recorded_obstacle("catheter-tip", 0.3, 0.05),
+    "obstacle_cylinder_stick": lambda: _recorded_obstacle("cylinder", 100.0, 0.0),
+}
+
+
+@pytest.mark.parametrize("case", sorted(RECORDED_CASES))
+def test_kernels_reproduce_the_recorded_records(case):
+    """Residuals, tangents and record columns of every pair type against those recorded before the kernels
+    were split into modules (point, line and blended wire-wire contact, wall face and blended claims,
+    obstacles; stick and slip, exact and C1 onset, history and zone weights)."""
+    ref = np.load(RECORDED)
+    out = RECORDED_CASES[case]()
+    assert len(out[0]) > 0
+    for name, got in zip(RECORD_FIELDS, out):
+        want = ref[f"{case}/{name}"]
+        assert got.shape == want.shape, name
+        if want.dtype.kind == "f":
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-10 * max(np.abs(want).max(), 1e-300), err_msg=name)
+        else:
+            np.testing.assert_array_equal(got, want, err_msg=name)

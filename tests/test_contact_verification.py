@@ -4,10 +4,16 @@ from __future__ import annotations
 
 import math
 
+import dolfinx
+import numpy as np
 import pytest
 from mpi4py import MPI
 
-from contour_fenicsx.contact.verification import run_bounce, run_capstan, run_press_pull
+from contour_fenicsx.beam.model import BeamModel
+from contour_fenicsx.beam.sections import BeamSection
+from contour_fenicsx.contact import WireBody
+from contour_fenicsx.contact.reference_models import polyline_mesh
+from contour_fenicsx.contact.verification import run_bounce, run_capstan, run_crossed_beams, run_press_pull
 
 
 @pytest.mark.mpi
@@ -68,9 +74,6 @@ def test_bounce_energy_error_falls_with_the_time_step(comm):
 
 @pytest.mark.mpi
 def test_crossed_beams(comm):
-    pytest.importorskip("contour_fenicsx.beam.model", reason="the beam model (issue 3) has not landed in this tree")
-    from contour_fenicsx.contact.verification import run_crossed_beams
-
     res = run_crossed_beams(comm=comm)
     assert res["passed"], res
     assert res["rel_error"]["contact_force"] < 1e-8
@@ -80,15 +83,6 @@ def test_crossed_beams(comm):
 @pytest.mark.mpi
 def test_wire_body_dofs_match_the_beam_models(comm):
     """The dofs the engine derives from the dofmap are the beam model's translation_dofs()."""
-    pytest.importorskip("contour_fenicsx.beam.model", reason="the beam model (issue 3) has not landed in this tree")
-    import dolfinx
-    import numpy as np
-
-    from contour_fenicsx.beam.model import BeamModel
-    from contour_fenicsx.beam.sections import BeamSection
-    from contour_fenicsx.contact import WireBody
-    from contour_fenicsx.contact.reference_models import polyline_mesh
-
     s = np.linspace(0, 1, 9)
     mesh, tags = polyline_mesh(comm, [np.column_stack([s, 0 * s, 0 * s]), np.column_stack([0 * s, s, 0.1 + 0 * s])])
     model = BeamModel(mesh, BeamSection.circular(0.03))

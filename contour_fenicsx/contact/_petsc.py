@@ -57,7 +57,7 @@ def insert_blocks(A: PETSc.Mat, dofs: np.ndarray, J: np.ndarray) -> None:
         return
     if PETSc.IntType != np.int32:  # pragma: no cover - this build uses 32-bit PetscInt
         for d, Jk in zip(dofs, J):
-            A.setValues(d, d, Jk, addv=PETSc.InsertMode.ADD_VALUES)
+            A.setValues(d, d, Jk, addv=PETSc.InsertMode.ADD_VALUES)  # type: ignore[arg-type]  # stub types the mode int
         return
     err = _insert_blocks(A.handle, np.ascontiguousarray(dofs), np.ascontiguousarray(J), ADD_VALUES)
     if err != 0:

@@ -32,12 +32,16 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+from mpi4py import MPI
+from petsc4py import PETSc
 
 from contour_fenicsx.contact import _kernels as K
 from contour_fenicsx.contact._petsc import insert_blocks
+from contour_fenicsx.contact._topology import excluded_nodes, gather_segments, gather_triangles, wire_wire_weights
 from contour_fenicsx.contact.bodies import SurfaceBody, WireBody
 from contour_fenicsx.contact.laws import WIRE_WALL, WIRE_WIRE, ContactLaws
 from contour_fenicsx.contact.obstacles import Obstacle
+from contour_fenicsx.contact.output import ContactState
 from contour_fenicsx.errors import InputError
 from contour_fenicsx.solvers.sparsity import sorted_unique
 
@@ -69,10 +73,9 @@ class ContactOptions:
             With on/off, a crossing that slides out of an excluded zone
             (the braid's pole zones, where the wires overlap) takes up its
             whole penetration force at once, and Newton cycles between the
-            two sides (measured on a 2 x 4 deployment: a crossing 0.8 wire
-            radii deep at the zone edge). With a ramp, the force is scaled by
-            the smoothstep of the distance from the zone and the penetration
-            reported for such points is scaled alike.
+            two sides. With a ramp, the force is scaled by the smoothstep of
+            the distance from the zone and the penetration reported for such
+            points is scaled alike.
         tangent_chunk: Slaves per chunk when tangent blocks are evaluated and
             inserted (bounds the memory of the dense blocks).
         geometric_tangent: Keep the normal force's geometric term
@@ -136,6 +139,12 @@ class RecordSet(NamedTuple):
     pair_type: str
 
 
+def _record_set(out: tuple, pair_type: str) -> RecordSet:
+    """A kernel's output ``(nodes, R, J, finfo, iinfo, keys)`` as a record set of ``pair_type``."""
+    nodes, R, J, finfo, iinfo, keys = out
+    return RecordSet(nodes, R, J, finfo, iinfo, keys, pair_type)
+
+
 def _gauss(n: int) -> tuple[np.ndarray, np.ndarray]:
     x, w = np.polynomial.legendre.leggauss(n)
     return 0.5 * (x + 1.0), 0.5 * w
@@ -157,6 +166,9 @@ class ContactContribution:
     :meth:`restore` to the stepper's model; read :meth:`state` for output.
     """
 
+    #: It adds residual and Jacobian entries (the solver's ``Contribution`` protocol).
+    adds_entries = True
+
     def __init__(self, *, wires: Sequence[WireBody], walls: Sequence[SurfaceBody] = (),
                  obstacles: Sequence[Obstacle] = (), laws: ContactLaws,
                  options: ContactOptions | None = None) -> None:
@@ -168,9 +180,9 @@ class ContactContribution:
         for b in self.wires:
             if not isinstance(b, WireBody):
                 raise InputError(f"wires must be WireBody objects, got {type(b).__name__}")
-        for b in self.walls:
-            if not isinstance(b, SurfaceBody):
-                raise InputError(f"walls must be SurfaceBody objects, got {type(b).__name__}")
+        for w in self.walls:
+            if not isinstance(w, SurfaceBody):
+                raise InputError(f"walls must be SurfaceBody objects, got {type(w).__name__}")
         for o in self.obstacles:
             if not isinstance(o, Obstacle):
                 raise InputError(f"obstacles must be Obstacle objects, got {type(o).__name__}")
@@ -208,7 +220,7 @@ class ContactContribution:
         node_off = [0]
         for b in bodies:
             nloc = int(b.node_gid[: b.n_owned_nodes].max()) + 1 if b.n_owned_nodes else 0
-            node_off.append(node_off[-1] + comm.allreduce(nloc, op=_max()))
+            node_off.append(node_off[-1] + comm.allreduce(nloc, op=MPI.MAX))
         self.n_nodes = node_off[-1]
         self._node_off = node_off
         send_gid, send_dofs, send_xref = [], [], []
@@ -235,7 +247,7 @@ class ContactContribution:
         # ---- segments
         self._setup_segments(node_off)
         # ---- walls
-        self._setup_walls(node_off)
+        self.tri_nodes = gather_triangles(comm, self.walls, node_off, len(self.wires))
         self.n_wires = int(self.seg_wire.max()) + 1 if len(self.seg_wire) else 0
         self.n_partner = self.n_wires + len(self.walls) + len(self.obstacles)
         self.n_slot = 1 + max(self.options.gauss_line, self.options.gauss_wall, self.options.gauss_obstacle)
@@ -252,88 +264,23 @@ class ContactContribution:
         self._cache_key = None
         self._pattern_keys = np.zeros(0, dtype=np.int64)
         self._growth, self._growth_base = [], self.pattern_version + 1  # a solver of the old pattern rebuilds in full
-        self._x_build = None
+        self._x_build: np.ndarray | None = None
         self.cand_ww = np.zeros((0, 2), dtype=np.int64)
         self.cand_wall = [np.zeros((0, 2), dtype=np.int64) for _ in self.walls]
         self.x = self._gather_positions()
         self.xn = self.x.copy()
         self._rebuild()
 
-    def _setup_segments(self, node_off) -> None:
-        comm = self.comm
-        seg_off = 0
-        wire_off = 0
-        parts = {"gid": [], "nodes": [], "radius": [], "wire": [], "excl": {}, "node_excl": {}}
-        # sorted: the loop below gathers across ranks once per key, and a set's order of strings differs between
-        # processes (hash randomization), which paired one rank's wire-wire exclusions with another's wire-wall ones
-        all_keys = sorted({"all", WIRE_WIRE, WIRE_WALL} | {o.pair_type for o in self.obstacles})
-        for i, b in enumerate(self.wires):
-            ncell = comm.allreduce(int(b.cell_gid.max()) + 1 if len(b.cell_gid) else 0, op=_max())
-            gnodes = b.node_gid[b.cell_nodes] + node_off[i]
-            seg_gid = b.cell_gid + seg_off
-            cell_all = np.concatenate(comm.allgather(seg_gid))
-            nodes_all = np.concatenate(comm.allgather(gnodes))
-            if len(cell_all) != ncell or len(np.unique(cell_all)) != ncell:
-                raise InputError(f"wire body {b.name!r}: cell ids are not a numbering of the input cells")
-            order = np.argsort(cell_all)
-            nodes_all = nodes_all[order]
-            radius_all = np.concatenate(comm.allgather(b.radius))[order]
-            if b.wire_ids is None:
-                from scipy.sparse import coo_matrix
-                from scipy.sparse.csgraph import connected_components
-
-                loc = nodes_all - node_off[i]
-                nn = node_off[i + 1] - node_off[i]
-                g = coo_matrix((np.ones(len(loc)), (loc[:, 0], loc[:, 1])), shape=(nn, nn))
-                _, lab = connected_components(g, directed=False)
-                wid = lab[loc[:, 0]]
-                # relabel by first appearance along segment ids (partition independent)
-                _, first = np.unique(wid, return_index=True)
-                rank = np.empty(len(first), dtype=np.int64)
-                rank[np.argsort(first)] = np.arange(len(first))
-                wid = rank[wid]
-            else:
-                wid = np.concatenate(comm.allgather(b.wire_ids))[order]
-            parts["gid"].append(cell_all[order])
-            parts["nodes"].append(nodes_all)
-            parts["radius"].append(radius_all)
-            parts["wire"].append(wid + wire_off)
-            for key in all_keys:
-                loc_nodes = b.excluded_nodes.get(key, np.zeros(0, dtype=np.int64))
-                gx = np.concatenate(comm.allgather(b.node_gid[loc_nodes] + node_off[i]))
-                mask = np.zeros(self.n_nodes, dtype=bool)
-                mask[gx] = True
-                parts["excl"].setdefault(key, []).append(mask[nodes_all].any(axis=1))
-                parts["node_excl"].setdefault(key, []).append(mask)
-            for key in b.excluded_nodes:
-                if key not in all_keys:
-                    raise InputError(f"wire body {b.name!r}: exclusion key {key!r} is not a pair type in use "
-                                     f"({', '.join(sorted(all_keys))})")
-            seg_off += ncell
-            wire_off += int(wid.max()) + 1 if len(wid) else 0
-        self.seg_nodes = np.concatenate(parts["nodes"]).astype(np.int64)
-        self.seg_radius = np.concatenate(parts["radius"])
-        self.seg_wire = np.concatenate(parts["wire"]).astype(np.int64)
-        ex_all = np.concatenate(parts["excl"]["all"])
-        self.seg_excl = {k: (np.concatenate(v) | ex_all) for k, v in parts["excl"].items() if k != "all"}
-        self.node_excl = {}
-        for k, v in parts["node_excl"].items():
-            if k != "all":
-                m = np.zeros(self.n_nodes, dtype=bool)
-                for mm in v + parts["node_excl"]["all"]:
-                    m |= mm
-                self.node_excl[k] = m
+    def _setup_segments(self, node_off: list[int]) -> None:
+        segs = gather_segments(self.comm, self.wires, node_off, self.n_nodes,
+                               {WIRE_WIRE, WIRE_WALL} | {o.pair_type for o in self.obstacles})
+        self.seg_nodes, self.seg_radius, self.seg_wire = segs.nodes, segs.radius, segs.wire
+        self.seg_excl, self.node_excl, self.owned_segs = segs.excluded, segs.node_excluded, segs.owned
         self.seg_len0 = np.linalg.norm(self.x_ref[self.seg_nodes[:, 1]] - self.x_ref[self.seg_nodes[:, 0]], axis=1)
         if np.any(self.seg_len0 <= 0):
             raise InputError("wire bodies contain zero-length segments")
         self.seg_ord, self.seg_prev, self.seg_next, self.seg_period = K.order_wires(
             self.seg_nodes, self.seg_wire, self.n_nodes)
-        own = []
-        seg_off = 0
-        for i, b in enumerate(self.wires):
-            own.append(b.cell_gid + seg_off)
-            seg_off += comm.allreduce(int(b.cell_gid.max()) + 1 if len(b.cell_gid) else 0, op=_max())
-        self.owned_segs = np.sort(np.concatenate(own)).astype(np.int64)
         # C1 centreline pieces for wire-wire contact
         (self.piece_nodes, self.piece_coef, self.piece_wire, self.piece_ord, self.piece_period, self.piece_prev,
          self.piece_next, piece_owner, self.piece_radius, self.piece_len0) = K.build_pieces(
@@ -343,43 +290,12 @@ class ContactContribution:
 
     def _set_wire_wire_weights(self, excluded: np.ndarray) -> None:
         """Node weights of wire-wire contact and the excluded pieces, from the excluded nodes."""
-        ramp = self.options.exclusion_ramp_mm
-        w = np.where(excluded, 0.0, 1.0)
-        if ramp > 0 and excluded.any() and not excluded.all():
-            from scipy.sparse import coo_matrix
-            from scipy.sparse.csgraph import dijkstra
-
-            a, b = self.seg_nodes[:, 0], self.seg_nodes[:, 1]
-            n = self.n_nodes
-            g = coo_matrix((np.concatenate([self.seg_len0, self.seg_len0]), (np.concatenate([a, b]),
-                                                                            np.concatenate([b, a]))), shape=(n, n))
-            d = dijkstra(g.tocsr(), directed=False, indices=np.flatnonzero(excluded), min_only=True, limit=ramp)
-            s = np.clip(np.where(np.isfinite(d), d, ramp) / ramp, 0.0, 1.0)
-            w = s * s * (3.0 - 2.0 * s)
-            self.piece_excl = excluded[self.piece_nodes].all(axis=1)
-        else:
-            self.piece_excl = excluded[self.piece_nodes].any(axis=1)
-        self.node_ww = w
-
-    def _setup_walls(self, node_off) -> None:
-        comm = self.comm
-        self.tri_nodes = []
-        nw = len(self.wires)
-        for j, b in enumerate(self.walls):
-            i = nw + j
-            gnodes = b.node_gid[b.cell_nodes] + node_off[i]
-            cid = np.concatenate(comm.allgather(b.cell_gid))
-            tn = np.concatenate(comm.allgather(gnodes))
-            order = np.argsort(cid)
-            if len(np.unique(cid)) != len(cid) or (len(cid) and cid[order[-1]] != len(cid) - 1):
-                raise InputError(f"wall {b.name!r}: cell ids are not a numbering of the input cells")
-            self.tri_nodes.append(np.ascontiguousarray(tn[order]).astype(np.int64))
+        self.node_ww, self.piece_excl = wire_wire_weights(excluded, self.seg_nodes, self.seg_len0, self.piece_nodes,
+                                                          self.options.exclusion_ramp_mm)
 
     # -------------------------------------------------------------- iterates
     def _gather_positions(self) -> np.ndarray:
         t0 = time.perf_counter()
-        from mpi4py import MPI
-
         loc = np.concatenate([b.positions(slice(0, b.n_owned_nodes)) for b in self.wires + self.walls]).ravel()
         buf = np.empty(int(self._counts.sum()))
         self.comm.Allgatherv(loc, [buf, self._counts, self._displs, MPI.DOUBLE])
@@ -486,7 +402,7 @@ class ContactContribution:
 
     def _evaluate(self, want_jac: bool, chunk: int | None = None):
         """Record sets of every pair type, optionally in chunks of ``chunk`` slaves (bounded memory)."""
-        want_jac = (1 if self.options.geometric_tangent else 2) if want_jac else 0  # the kernels' flag
+        flag = (1 if self.options.geometric_tangent else 2) if want_jac else 0  # the kernels' want_jac
         x, xn = self.x, self.xn
         NP, NS = self.n_partner, self.n_slot
         big = 1 << 62
@@ -497,10 +413,11 @@ class ContactContribution:
             for sl in self._chunks(self.cand_ww[:, 0], chunk or big):
                 r = K.eval_wire_wire_pieces(x, xn, self.piece_nodes, self.piece_coef, self.piece_wire,
                                             self.piece_radius, self.piece_len0, self.piece_prev, self.piece_next,
-                                            self.cand_ww[sl], gx, gw, law.penalty_point_N_per_mm, eps_l, kt, mu, st, law.smoothing_mm,
-                                            self._s_lo, self._s_hi, NP, NS, self.h_keys, self.h_tau, want_jac,
+                                            self.cand_ww[sl], gx, gw, law.penalty_point_N_per_mm, eps_l, kt, mu, st,
+                                            law.smoothing_mm,
+                                            self._s_lo, self._s_hi, NP, NS, self.h_keys, self.h_tau, flag,
                                             self.node_ww)
-                yield RecordSet(*r, WIRE_WIRE)
+                yield _record_set(r, WIRE_WIRE)
         for j, b in enumerate(self.walls):
             eps, kt, mu, st = self.laws[WIRE_WALL].kernel_parameters()
             gx, gw = self._gauss[self.options.gauss_wall]
@@ -508,9 +425,9 @@ class ContactContribution:
                 single, blended = K.eval_wire_wall(x, xn, self.seg_nodes, self.seg_radius, self.seg_len0,
                                                    self.tri_nodes[j], 0.5 * b.thickness_mm, self.cand_wall[j][sl],
                                                    gx, gw, eps, kt, mu, st, self.n_wires + j, NP, NS, self.h_keys,
-                                                   self.h_tau, want_jac, self.laws[WIRE_WALL].smoothing_mm)
-                yield RecordSet(*single, WIRE_WALL)
-                yield RecordSet(*blended, WIRE_WALL)
+                                                   self.h_tau, flag, self.laws[WIRE_WALL].smoothing_mm)
+                yield _record_set(single, WIRE_WALL)
+                yield _record_set(blended, WIRE_WALL)
         for o_i, o in enumerate(self.obstacles):
             excl = self.seg_excl[o.pair_type]
             segs = self.owned_segs[~excl[self.owned_segs]]
@@ -520,9 +437,9 @@ class ContactContribution:
             for sl in self._chunks(segs, chunk or big):
                 r = K.eval_wire_obstacle(x, xn, self.seg_nodes, self.seg_radius, self.seg_len0, segs[sl], o.kind,
                                          prm, shift, gx, gw, eps, kt, mu, st, self.n_wires + len(self.walls) + o_i,
-                                         NP, NS, self.h_keys, self.h_tau, want_jac,
+                                         NP, NS, self.h_keys, self.h_tau, flag,
                                          self.laws[o.pair_type].smoothing_mm)
-                yield RecordSet(*r, o.pair_type)
+                yield _record_set(r, o.pair_type)
 
     def _eager_tangent(self) -> bool:
         """Whether residual evaluations also compute the tangents (``options.tangent_with_residual``)."""
@@ -550,8 +467,6 @@ class ContactContribution:
 
     def add_residual(self, b) -> None:
         """Add the contact forces to the residual (global indices, then assemble)."""
-        from petsc4py import PETSc
-
         recs = self._records(self._eager_tangent())
         t0 = time.perf_counter()
         for rs in recs:
@@ -625,13 +540,7 @@ class ContactContribution:
         self._update_exclusions(pair_type)
 
     def _update_exclusions(self, pair_type: str) -> None:
-        comm = self.comm
-        mask = np.zeros(self.n_nodes, dtype=bool)
-        for i, b in enumerate(self.wires):
-            for key in (pair_type, "all"):
-                loc = b.excluded_nodes.get(key, np.zeros(0, dtype=np.int64))
-                gx = np.concatenate(comm.allgather(b.node_gid[loc] + self._node_off[i]))
-                mask[gx] = True
+        mask = excluded_nodes(self.comm, self.wires, self._node_off, self.n_nodes, pair_type)
         self.node_excl[pair_type] = mask
         self.seg_excl[pair_type] = mask[self.seg_nodes].any(axis=1)
         if pair_type == WIRE_WIRE:
@@ -674,8 +583,6 @@ class ContactContribution:
         (stick/slip of the step's increment; after the commit :meth:`state`
         measures increments from the new committed state).
         """
-        from contour_fenicsx.contact.output import ContactState
-
         self.prepare()
         recs = self._records(False)
         committed = ContactState.from_engine(self, recs)
@@ -748,17 +655,14 @@ class ContactContribution:
     # ---------------------------------------------------------------- output
     def state(self):
         """Per-state output at the current unknowns (see :class:`ContactState`)."""
-        from contour_fenicsx.contact.output import ContactState
-
         self.prepare()
         return ContactState.from_engine(self, self._records(False))
 
     def nodal_forces(self) -> np.ndarray:
-        """Contact force on every contact node (N_nodes, 3), N, summed over ranks, at the bodies' current
-        state (collective).
-        """
-        from mpi4py import MPI
+        """Contact force on every contact node (N_nodes, 3), N, summed over ranks (collective).
 
+        At the bodies' current state.
+        """
         self.prepare()  # the unknowns may have changed since the last evaluation (e.g. a restored state)
         f = np.zeros((self.n_nodes, 3))
         for rs in self._records(False):
@@ -769,19 +673,16 @@ class ContactContribution:
 
     def active_points(self, pair_type: str) -> int:
         """Active contact points of one pair type at the bodies' current state, over all ranks (collective)."""
-        from mpi4py import MPI
-
         self.prepare()
         n = sum(len(rs.keys) for rs in self._records(False) if rs.pair_type == pair_type)
         return int(self.comm.allreduce(int(n), op=MPI.SUM))
 
     def nodes_near_contact(self) -> np.ndarray:
-        """``(n_nodes,)`` bool, all ranks: contact nodes in a candidate pair or an active record at the current
-        iterate (collective). A node outside it has nothing within the skin of its position at the last
+        """``(n_nodes,)`` bool, all ranks: contact nodes in a candidate pair or an active record (collective).
+
+        At the current iterate. A node outside it has nothing within the skin of its position at the last
         candidate build (pole-zone exclusions count as nothing).
         """
-        from mpi4py import MPI
-
         self.prepare()
         flags = np.zeros(self.n_nodes, dtype=np.uint8)
         k = self._candidate_keys
@@ -799,8 +700,3 @@ class ContactContribution:
         i = next(k for k, b in enumerate(bodies) if b is body)
         return body.node_gid + self._node_off[i]
 
-
-def _max():
-    from mpi4py import MPI
-
-    return MPI.MAX

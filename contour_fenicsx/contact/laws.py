@@ -23,6 +23,8 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from contour_fenicsx.errors import InputError
 from contour_fenicsx.materials import NitinolParameters, YeohWallParameters
 
@@ -221,8 +223,6 @@ def penalty_potential(penetration_mm, eps_n, g0_mm=0.0):
     ``p < g0`` and ``eps (p^2/2 - g0 p/2 + g0^2/6)`` beyond, whose derivative
     is the smoothed traction.
     """
-    import numpy as np
-
     p = np.maximum(np.asarray(penetration_mm, dtype=float), 0.0)
     eps = np.asarray(eps_n, dtype=float)
     g0 = np.broadcast_to(np.asarray(g0_mm, dtype=float), p.shape)
@@ -282,10 +282,15 @@ def default_laws(
     wall = wall or YeohWallParameters()
     eps_p, eps_l = wire_wire_penalties(wire_radius_mm=wire_radius_mm, wire_E_MPa=wire.E_A_MPa)
     e_wall = 6.0 * wall.C10_MPa
-    base = dict(tangential_ratio=tangential_ratio, mu=0.0 if math.isinf(mu) else mu, stick_only=math.isinf(mu))
+    stick_only = math.isinf(mu)
+
+    def law(eps_line: float, eps_point: float = 0.0) -> ContactLaw:
+        return ContactLaw(penalty_line_N_per_mm2=eps_line, penalty_point_N_per_mm=eps_point,
+                          tangential_ratio=tangential_ratio, mu=0.0 if stick_only else mu, stick_only=stick_only)
+
     return ContactLaws({
-        WIRE_WIRE: ContactLaw(penalty_line_N_per_mm2=eps_l, penalty_point_N_per_mm=eps_p, **base),
-        WIRE_WALL: ContactLaw(penalty_line_N_per_mm2=100.0 * e_wall, **base),
-        WIRE_CATHETER: ContactLaw(penalty_line_N_per_mm2=eps_l, **base),
-        WIRE_RIGID: ContactLaw(penalty_line_N_per_mm2=eps_l, **base),
+        WIRE_WIRE: law(eps_l, eps_p),
+        WIRE_WALL: law(100.0 * e_wall),
+        WIRE_CATHETER: law(eps_l),
+        WIRE_RIGID: law(eps_l),
     })

@@ -61,7 +61,7 @@ class Obstacle:
         raise NotImplementedError
 
     def parameters(self) -> np.ndarray:
-        """Parameter array of the kernels (see ``_kernels._obstacle_field``)."""
+        """Parameter array of the kernels (see ``_closest._obstacle_field``)."""
         raise NotImplementedError
 
     def signed_distance(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -127,6 +127,7 @@ class Plane(Obstacle):
         self.point = _vec3("Plane point", point)
 
     def parameters(self) -> np.ndarray:
+        """Kernel parameters: point, unit normal."""
         return np.concatenate([self.point, self.normal, np.zeros(6)])
 
 
@@ -152,6 +153,7 @@ class Cylinder(Obstacle):
         return self.axis_point
 
     def parameters(self) -> np.ndarray:
+        """Kernel parameters: axis point, unit axis, radius."""
         return np.concatenate([self.axis_point, self.axis_direction, [self.radius_mm, 0.0, 0.0], np.zeros(3)])
 
 
@@ -207,6 +209,7 @@ class CatheterLumen(Obstacle):
             self.tip_mm = float(tip_mm)
 
     def parameters(self) -> np.ndarray:
+        """Kernel parameters: axis point, unit axis, inner radius, tip position, lip radius."""
         return np.concatenate([self.axis_point, self.axis_direction,
                                [self.radius_mm, self.tip_mm, 0.5 * self.wall_thickness_mm], np.zeros(3)])
 
@@ -219,6 +222,7 @@ class CatheterLumen(Obstacle):
         return (z <= self.tip_mm) & (rho < self.radius_mm)
 
     def describe(self) -> dict:
+        """JSON-friendly description with the radius, tip and wall thickness."""
         d = super().describe()
         d.update(radius_mm=self.radius_mm, tip_mm=self.tip_mm, wall_thickness_mm=self.wall_thickness_mm)
         return d

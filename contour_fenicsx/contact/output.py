@@ -11,8 +11,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import basix.ufl
 import dolfinx
 import numpy as np
+from mpi4py import MPI
 
 from contour_fenicsx.contact import _kernels as K
 from contour_fenicsx.contact.laws import penalty_potential
@@ -74,12 +76,10 @@ class ContactState:
     @classmethod
     def from_engine(cls, eng, recs) -> ContactState:
         """Build from the engine's record sets (collective: the summary reduces)."""
-        from mpi4py import MPI
-
         comm = eng.comm
-        cat = (lambda f, shape: np.concatenate([f(r) for r in recs]) if recs else np.zeros(shape))
-        fi = cat(lambda r: r.finfo, (0, K.N_FINFO))
-        ii = cat(lambda r: r.iinfo, (0, K.N_IINFO)).astype(np.int64)
+        fi = np.concatenate([r.finfo for r in recs]) if recs else np.zeros((0, K.N_FINFO))
+        ii = (np.concatenate([r.iinfo for r in recs]) if recs else np.zeros((0, K.N_IINFO))).astype(np.int64)
+        zone = fi[:, K.FI_ZONE]
         ptype = np.concatenate([np.full(len(r.keys), r.pair_type, dtype=object) for r in recs]) if recs else \
             np.zeros(0, dtype=object)
         st = cls(
@@ -88,7 +88,7 @@ class ContactState:
             point=fi[:, K.FI_POINT:K.FI_POINT + 3], normal_traction=fi[:, K.FI_TN],
             tangential_traction=fi[:, K.FI_TT:K.FI_TT + 3], weight=fi[:, K.FI_WEIGHT],
             stick=ii[:, K.II_STICK].astype(bool), slip_increment_mm=fi[:, K.FI_SLIPINC],
-            zone_weight=fi[:, K.FI_ZONE],
+            zone_weight=zone,
         )
         summary: dict = {"pairs": {}}
         # the loop below is collective: every rank must walk the same names and skip the same ones
@@ -113,7 +113,7 @@ class ContactState:
             n_act = comm.allreduce(int(m.sum()), op=MPI.SUM)
             if n_act == 0 and not comm.allreduce(name in local_types, op=MPI.LOR):
                 continue
-            pen = float((-st.gap_mm[m] * st.zone_weight[m]).max()) if m.any() else 0.0
+            pen = float((-st.gap_mm[m] * zone[m]).max()) if m.any() else 0.0
             summary["pairs"][name] = {
                 "active_points": n_act,
                 "sticking_points": comm.allreduce(int((m & st.stick).sum()), op=MPI.SUM),
@@ -150,8 +150,6 @@ def nodal_fields(eng, body) -> dict[str, dolfinx.fem.Function]:
     (MPa), the vertex area being a third of the adjacent (current) triangle
     areas.
     """
-    import basix.ufl
-
     mesh = body.mesh
     f_all = eng.nodal_forces()
     ids = eng.body_node_ids(body)

@@ -26,10 +26,12 @@ import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from contour_fenicsx.beam.model import BeamModel
+from contour_fenicsx.beam.sections import BeamSection
 from contour_fenicsx.contact.bodies import SurfaceBody, WireBody
 from contour_fenicsx.contact.engine import ContactContribution, ContactOptions
 from contour_fenicsx.contact.laws import WIRE_RIGID, WIRE_WALL, WIRE_WIRE, default_laws
-from contour_fenicsx.contact.obstacles import Cylinder, Plane
+from contour_fenicsx.contact.obstacles import CatheterLumen, Cylinder, Obstacle, Plane
 from contour_fenicsx.contact.reference_models import (
     cable_residual,
     membrane_foundation_residual,
@@ -37,8 +39,16 @@ from contour_fenicsx.contact.reference_models import (
     rectangle_surface,
 )
 from contour_fenicsx.errors import ConvergenceError, InputError
+from contour_fenicsx.forms.dynamics import newmark_acceleration, newmark_update
 from contour_fenicsx.materials import NitinolParameters
-from contour_fenicsx.solvers import JIT_WAIT, AdaptiveStepper, NonlinearSolver, SolverOptions, StepperOptions
+from contour_fenicsx.solvers import (
+    JIT_WAIT,
+    AdaptiveStepper,
+    Contribution,
+    NonlinearSolver,
+    SolverOptions,
+    StepperOptions,
+)
 from contour_fenicsx.verify import Option, make_result, register
 
 
@@ -52,6 +62,7 @@ class NodalLoad:
     """
 
     pattern_version = 0
+    adds_entries = True
 
     def __init__(self, u: dolfinx.fem.Function, point, force) -> None:
         self.u = u
@@ -59,6 +70,7 @@ class NodalLoad:
         self.force = np.asarray(force, dtype=float)
 
     def setup(self, solver) -> None:
+        """Find the loaded node and its global rows."""
         V = self.u.function_space
         comm = solver.comm
         k = next(i for i, ui in enumerate(solver.u) if ui is self.u)
@@ -72,17 +84,19 @@ class NodalLoad:
         self.solver = solver
 
     def prepare(self) -> None:
-        pass
+        """Nothing to update."""
 
     def add_residual(self, b) -> None:
+        """Add ``-force`` at the loaded node."""
         if len(self.rows):
             b.setValues(self.rows, -self.force, addv=PETSc.InsertMode.ADD_VALUES)
         b.assemble()
 
     def add_jacobian(self, A) -> None:
-        pass
+        """A constant load has no tangent."""
 
-    def sparsity(self):
+    def sparsity(self) -> None:
+        """No entries beyond the finite element pattern."""
         return None
 
 
@@ -103,23 +117,28 @@ class QuasiStatic:
         self.iterations: list[int] = []
 
     def snapshot(self):
+        """The unknowns' arrays and the contact's committed state."""
         return [u.x.array.copy() for u in self.unknowns], self.contact.snapshot()
 
     def restore(self, snap) -> None:
+        """Go back to a :meth:`snapshot`."""
         arrays, c = snap
         for u, a in zip(self.unknowns, arrays):
             u.x.array[:] = a
         self.contact.restore(c)
 
     def step(self, t: float, dt: float):
+        """Apply the load at ``t`` and solve."""
         self.apply(t)
         rep = self.solver.solve()
         return rep
 
     def check(self, report) -> str | None:
+        """Every converged step is accepted."""
         return None
 
     def commit(self, t: float, dt: float) -> None:
+        """Commit the contact history (and report the committed state)."""
         st = self.contact.commit()
         if self.on_commit is not None:
             self.on_commit(t, st)
@@ -131,8 +150,8 @@ def _cable_force(x0, x1, h0, EA, e0) -> float:
     return EA * (0.5 * (lam**2 - 1.0) - e0) * lam
 
 
-def _node_positions(body: WireBody, comm) -> dict[int, np.ndarray]:
-    """Input index -> current position of every node (gathered on all ranks)."""
+def _node_positions(body: WireBody, comm) -> np.ndarray:
+    """(n, 3) current position of every node by its input index (gathered on all ranks)."""
     own = slice(0, body.n_owned_nodes)
     gid = np.concatenate(comm.allgather(body.node_gid[own]))
     x = np.concatenate(comm.allgather(body.positions(own)))
@@ -400,16 +419,15 @@ def run_press_pull(*, comm, partner: str = "plane", mu: float = 0.3, load: float
            dolfinx.fem.dirichletbc(dolfinx.fem.Function(Vy), top_y, V.sub(1))]
     if partner in ("wire", "crossing"):
         low = dolfinx.fem.locate_dofs_geometrical(V, lambda x: np.isclose(x[2], 0.0))
-        bcs.append(dolfinx.fem.dirichletbc(np.zeros(3), low, V))
-    contributions = []
+        bcs.append(dolfinx.fem.dirichletbc(np.zeros(3), low, V))  # type: ignore[arg-type]  # stub: float32 arrays only
+    contributions: list[Contribution] = []
     unknowns = [u]
     F_list, J = F, None
-    walls, obstacles = [], []
+    walls: list[SurfaceBody] = []
+    obstacles: list[Obstacle] = []
     if partner == "plane":
         obstacles.append(Plane([0, 0, 0], [0, 0, 1]))
     elif partner == "catheter":
-        from contour_fenicsx.contact.obstacles import CatheterLumen
-
         Rc = 0.3
         cath = CatheterLumen([0, 0, Rc], [1, 0, 0], Rc, tip_mm=10.0, pair_type=WIRE_RIGID)
         obstacles.append(cath)
@@ -424,7 +442,8 @@ def run_press_pull(*, comm, partner: str = "plane", mu: float = 0.3, load: float
         Fw = membrane_foundation_residual(w, dw, E_MPa=1.0, nu=0.3, thickness_mm=thick, foundation_N_per_mm3=1.0)
         wmesh.topology.create_connectivity(1, 2)
         bfac = dolfinx.mesh.exterior_facet_indices(wmesh.topology)
-        bcs.append(dolfinx.fem.dirichletbc(np.zeros(3), dolfinx.fem.locate_dofs_topological(W, 1, bfac), W))
+        bcs.append(dolfinx.fem.dirichletbc(np.zeros(3), dolfinx.fem.locate_dofs_topological(W, 1, bfac),  # type: ignore[arg-type]  # stub: float32 arrays only
+                                          W))
         F_list = [F, Fw]
         J = [[ufl.derivative(F, u), None], [None, ufl.derivative(Fw, w)]]
         unknowns = [u, w]
@@ -433,7 +452,7 @@ def run_press_pull(*, comm, partner: str = "plane", mu: float = 0.3, load: float
     body = WireBody(u, radius_mm=r, wire_ids=tags)
     laws.set_friction(mu)
     contact = ContactContribution(wires=[body], walls=walls, obstacles=obstacles, laws=laws)
-    solver = NonlinearSolver(F_list, unknowns, J=J, bcs=bcs, contributions=[contact] + contributions,
+    solver = NonlinearSolver(F_list, unknowns, J=J, bcs=bcs, contributions=[contact, *contributions],
                              options=SolverOptions(atol=1e-13, rtol=1e-10, max_iterations=30),
                              prefix=f"verify_pp_{partner}_")
     rep = solver.solve()
@@ -527,8 +546,6 @@ def run_bounce(*, comm, velocity: float = 100.0, steps_per_contact: int = 80) ->
     lasts pi sqrt(rho A / eps) and the penetration peaks at
     v sqrt(rho A / eps).
     """
-    from contour_fenicsx.forms.dynamics import newmark_acceleration, newmark_update
-
     _require(velocity > 0 and math.isfinite(velocity), "bounce: --velocity must be positive (mm/s)")
     _require(steps_per_contact >= 10, "bounce: --steps-per-contact must be >= 10")
     r, L, n = 0.015, 1.0, 10
@@ -615,15 +632,6 @@ def run_bounce(*, comm, velocity: float = 100.0, steps_per_contact: int = 80) ->
 # ---------------------------------------------------------------------------
 # crossed beams
 # ---------------------------------------------------------------------------
-def _beam_model():
-    try:
-        from contour_fenicsx.beam.model import BeamModel
-        from contour_fenicsx.beam.sections import BeamSection
-    except ImportError as exc:  # pragma: no cover - the beam model ships with the package
-        raise InputError(f"crossed-beams needs the beam model (contour_fenicsx.beam): {exc}") from exc
-    return BeamModel, BeamSection
-
-
 @register(
     "crossed-beams",
     summary="two beams crossed at midspan, P through the contact: contact force P, deflections P L^3/(48 EI)",
@@ -652,7 +660,6 @@ def run_crossed_beams(*, comm, load: float = 2.0e-5, length: float = 2.0, elemen
     O((d/L)^2) of the bending part); penetration P / eps_point. The load is
     small (w/L ~ 1e-3), so the linear reference applies.
     """
-    BeamModel, BeamSection = _beam_model()
     _require(load > 0 and length > 0 and diameter > 0, "crossed-beams: load, length and diameter must be positive")
     _require(elements >= 4 and elements % 2 == 0, "crossed-beams: --elements must be even and >= 4")
     r = 0.5 * diameter

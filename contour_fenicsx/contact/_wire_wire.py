@@ -1,0 +1,465 @@
+"""Wire-wire contact between C1 centreline pieces: point contact, line contact and their blend.
+
+Point contact acts at the closest points of two pieces (:func:`_pieces_closest`),
+line contact at Gauss points of the slave piece projected on the master
+(:func:`_piece_project`); a weight from the angle between the centreline
+tangents blends the two (:func:`_angle_weight_tangents`), and node weights
+fade the contact in next to excluded zones (:func:`_zone_weight`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from contour_fenicsx.contact._closest import _clamp01, _closest_geometry, segment_segment_closest
+from contour_fenicsx.contact._laws import _penalty_friction, _slip_increment
+from contour_fenicsx.contact._pieces import _chord, _piece_coeffs, _piece_eval
+from contour_fenicsx.contact._records import FI_ZONE, KIND_LINE, KIND_POINT, _alloc, _history, _slave_run_end, _store
+
+
+@njit(cache=True)
+def _pieces_closest(x, ns, cs, nt, ct):
+    """Closest points (u, v) of two pieces: a stationary point of |B_s(u) - B_t(v)|^2 from the chords'.
+
+    Newton steps where the Hessian of the squared distance is positive
+    definite, Gauss-Newton steps (its tangent part ``[[Bs'.Bs', -Bs'.Bt'],
+    [., Bt'.Bt']]``, positive definite unless the pieces are parallel)
+    where it is not: with strongly bent wires the curvature terms
+    ``d . B''`` make the Hessian indefinite away from the solution (the
+    released-braid crossing of ``tests/test_contact_kernels.py``,
+    ``BENT_CROSSING``). The stationary point must have a non-singular
+    Hessian (the contact's tangent inverts it; a saddle of the distance,
+    two wires crossing while both bend around each other, is a valid
+    contact point).
+
+    Returns (ok, u, v): ok False for nearly parallel pieces (line contact
+    takes over there), when the iteration leaves a neighbourhood of the
+    pieces or does not converge.
+    """
+    a0, a1, _ = _chord(x, ns, cs)
+    b0, b1, _ = _chord(x, nt, ct)
+    u, v, _ = segment_segment_closest(a0, a1, b0, b1)
+    for it in range(60):
+        Bs, Bs1, Bs2 = _piece_eval(x, ns, cs, u)
+        Bt, Bt1, Bt2 = _piece_eval(x, nt, ct, v)
+        d = Bs - Bt
+        F0 = d @ Bs1
+        F1 = -(d @ Bt1)
+        G00 = Bs1 @ Bs1
+        G11 = Bt1 @ Bt1
+        H01 = -(Bs1 @ Bt1)
+        gdet = G00 * G11 - H01 * H01
+        if gdet <= 1e-12 * G00 * G11:
+            return False, u, v
+        H00 = G00 + d @ Bs2
+        H11 = G11 - d @ Bt2
+        det = H00 * H11 - H01 * H01
+        if H00 > 0.0 and det > 0.1 * gdet:  # Newton
+            du = -(H11 * F0 - H01 * F1) / det
+            dv = -(H00 * F1 - H01 * F0) / det
+        else:  # Gauss-Newton
+            du = -(G11 * F0 - H01 * F1) / gdet
+            dv = -(G00 * F1 - H01 * F0) / gdet
+        stp = max(abs(du), abs(dv))
+        if stp > 0.5:
+            du *= 0.5 / stp
+            dv *= 0.5 / stp
+        u += du
+        v += dv
+        if u < -0.5 or u > 1.5 or v < -0.5 or v > 1.5:
+            return False, u, v
+        if stp < 1e-13:
+            return abs(det) > 1e-8 * G00 * G11, u, v
+    return False, u, v
+
+
+@njit(cache=True)
+def _piece_project(x, xs, nt, ct):
+    """Closest point v of piece (nt, ct) to the point xs (from the chord's).
+
+    Newton where the second derivative of the squared distance is positive,
+    Gauss-Newton (``Bt'.Bt'``) where it is not (see :func:`_pieces_closest`);
+    the stationary point must not be degenerate.
+    """
+    b0, b1, _ = _chord(x, nt, ct)
+    e = b1 - b0
+    v = _clamp01(((xs - b0) @ e) / (e @ e))
+    for it in range(60):
+        Bt, Bt1, Bt2 = _piece_eval(x, nt, ct, v)
+        d = xs - Bt
+        f = -(d @ Bt1)
+        g = Bt1 @ Bt1
+        h = g - d @ Bt2
+        dv = -f / h if h > 0.1 * g else -f / g
+        if abs(dv) > 0.5:
+            dv = 0.5 * dv / abs(dv)
+        v += dv
+        if v < -0.5 or v > 1.5:
+            return False, v
+        if abs(dv) < 1e-13:
+            return abs(h) > 1e-8 * g, v
+    return False, v
+
+
+@njit(cache=True)
+def _smooth_angle_weight(s, s_lo, s_hi):
+    """w(cos^2): 1 for cos^2 <= s_lo, 0 for cos^2 >= s_hi, C1 smoothstep between; (w, dw/dcos^2)."""
+    if s <= s_lo:
+        return 1.0, 0.0
+    if s >= s_hi:
+        return 0.0, 0.0
+    xx = (s_hi - s) / (s_hi - s_lo)
+    return xx * xx * (3.0 - 2.0 * xx), 6.0 * xx * (1.0 - xx) * (-1.0 / (s_hi - s_lo))
+
+
+@njit(cache=True)
+def _tangent(X, cp):
+    """Tangent sum_k cp_k X_k of a piece at a parameter (cp: the coefficients' derivatives)."""
+    T = np.zeros(3)
+    for k in range(3):
+        T += cp[k] * X[k]
+    return T
+
+
+@njit(cache=True)
+def _cos2(Ts, Tt):
+    """cos^2 of the angle between two tangents and its gradients with respect to them."""
+    l1 = Ts @ Ts
+    l2 = Tt @ Tt
+    b = Ts @ Tt
+    s = b * b / (l1 * l2)
+    return s, 2.0 * b * Tt / (l1 * l2) - 2.0 * s * Ts / l1, 2.0 * b * Ts / (l1 * l2) - 2.0 * s * Tt / l2
+
+
+@njit(cache=True)
+def _param_gradient(dc, cp, off):
+    """dp/dq of a piece parameter p from dc_k/dq = cp_k dp/dq on the piece's three coefficients.
+
+    ``dc`` rows ``off .. off + 2`` are the piece's coefficient derivatives as
+    returned by :func:`_closest_geometry` (with the sign of ``cp``).
+    """
+    nrm = 0.0
+    g = np.zeros(dc.shape[1])
+    for k in range(3):
+        nrm += cp[k] * cp[k]
+        g += cp[k] * dc[off + k]
+    return g / nrm
+
+
+@njit(cache=True)
+def _angle_weight_tangents(Xs, cs1, cs2, Ps, Xt, ct1, ct2, Pt, s_lo, s_hi, want_jac):
+    """Point/line blending weight from the angle between the two centreline tangents.
+
+    The tangents are taken at the contact parameters (``cs1``, ``ct1``: the
+    coefficients' first derivatives there, ``cs2``, ``ct2`` the second), so
+    the weight is continuous as a contact point moves from one C1 piece to
+    the next, which a weight per piece (from its chord) is not. ``Ps``,
+    ``Pt``: the parameters' gradients with respect to the 18 nodal
+    coordinates (zero for a fixed Gauss point). Returns (w, dw/dq (18)).
+    """
+    Ts = _tangent(Xs, cs1)
+    Tt = _tangent(Xt, ct1)
+    s, gs, gt = _cos2(Ts, Tt)
+    w, dwds = _smooth_angle_weight(s, s_lo, s_hi)
+    dw = np.zeros(18)
+    if not want_jac or dwds == 0.0:
+        return w, dw
+    Ss = _tangent(Xs, cs2)
+    St = _tangent(Xt, ct2)
+    for k in range(3):
+        for a in range(3):
+            dw[3 * k + a] += dwds * cs1[k] * gs[a]
+            dw[9 + 3 * k + a] += dwds * ct1[k] * gt[a]
+    cs_ = dwds * (gs @ Ss)
+    ct_ = dwds * (gt @ St)
+    for col in range(18):
+        dw[col] += cs_ * Ps[col] + ct_ * Pt[col]
+    return w, dw
+
+
+@njit(cache=True)
+def _zone_weight(node_w, nodes, c, c1):
+    """Contact weight of a piece at a contact parameter, clipped to [0, 1], and its parameter derivative.
+
+    ``c``, ``c1``: the piece's shape coefficients and their derivatives at the
+    parameter. The derivative is 0 where the weight is clipped.
+    """
+    z = 0.0
+    z1 = 0.0
+    for q in range(3):
+        z += c[q] * node_w[nodes[q]]
+        z1 += c1[q] * node_w[nodes[q]]
+    if z >= 1.0:
+        return 1.0, 0.0
+    if z <= 0.0:
+        return 0.0, 0.0
+    return z, z1
+
+
+# --------------------------------------------------------------------------
+# pieces of one contact pair: slave piece s (nodes 0-2), master piece t (nodes 3-5)
+# --------------------------------------------------------------------------
+@njit(cache=True)
+def _pair_frame(x, ns_, cs_, u, nt_, ct_, v, Xl, s_lo, s_hi, no_p):
+    """Node positions of a piece pair (into ``Xl``), both pieces' coefficients at (u, v) and the blend weight.
+
+    Returns (cu, cu1, cu2, cv, cv1, cv2, w): the coefficients and their first
+    and second parameter derivatives, and the point-contact weight w(angle)
+    (without its gradient).
+    """
+    for q in range(3):
+        Xl[q] = x[ns_[q]]
+        Xl[3 + q] = x[nt_[q]]
+    cu, cu1, cu2 = _piece_coeffs(cs_, u)
+    cv, cv1, cv2 = _piece_coeffs(ct_, v)
+    w, _ = _angle_weight_tangents(Xl[0:3], cu1, cu2, no_p, Xl[3:6], cv1, cv2, no_p, s_lo, s_hi, False)
+    return cu, cu1, cu2, cv, cv1, cv2, w
+
+
+@njit(cache=True)
+def _pair_geometry(xn, ns_, nt_, Xl, Xnl, nodes6, cu, cu1, cu2, cv, cv1, cv2, P, c, Cp, Cpp, want_jac):
+    """Gap geometry of d = B_s(u) - B_t(v) over the pair's six nodes (:func:`_closest_geometry`).
+
+    ``P`` = 2: point contact, both parameters free; ``P`` = 1: line contact,
+    the slave point is a fixed Gauss point and only v is free. Fills
+    ``nodes6`` and ``Xnl`` (committed positions) and the coefficient buffers.
+    """
+    for q in range(3):
+        nodes6[q] = ns_[q]
+        nodes6[3 + q] = nt_[q]
+    for q in range(6):
+        Xnl[q] = xn[nodes6[q]]
+    Cp[:, :] = 0.0
+    Cpp[:, :, :] = 0.0
+    jv = P - 1  # the index of the master parameter v
+    for q in range(3):
+        c[q] = cu[q]
+        c[3 + q] = -cv[q]
+        if P == 2:
+            Cp[q, 0] = cu1[q]
+            Cpp[q, 0, 0] = cu2[q]
+        Cp[3 + q, jv] = -cv1[q]
+        Cpp[3 + q, jv, jv] = -cv2[q]
+    return _closest_geometry(Xl, Xnl, c, Cp, Cpp, P, want_jac)
+
+
+@njit(cache=True)
+def _point_closest(x, ns_, cs_, rs, sa0, sa1, sdev, nt_, ct_, rt, tb0, tb1, tdev):
+    """Point contact of two pieces: their closest points (u, v), interior to both, if they penetrate.
+
+    A cheap rejection first: the chords' distance minus the curves'
+    deviation from them. Returns (ok, u, v, B_s(u), contact distance r_s + r_t).
+    """
+    off = rs + rt
+    _, _, dch = segment_segment_closest(sa0, sa1, tb0, tb1)
+    lim = off + sdev + tdev
+    if dch >= lim * lim:
+        return False, 0.0, 0.0, sa0, off
+    ok, u, v = _pieces_closest(x, ns_, cs_, nt_, ct_)
+    if not ok or u < 0.0 or u >= 1.0 or v < 0.0 or v >= 1.0:
+        return False, u, v, sa0, off
+    Bs, _, _ = _piece_eval(x, ns_, cs_, u)
+    Bt, _, _ = _piece_eval(x, nt_, ct_, v)
+    dvec = Bs - Bt
+    dd = np.sqrt(dvec @ dvec)
+    if dd >= off or dd <= 0.0:
+        return False, u, v, Bs, off
+    return True, u, v, Bs, off
+
+
+@njit(cache=True)
+def _line_master(x, xs, rs, cand, k, k1, piece_nodes, piece_coef, piece_wire, piece_radius, ch0, ch1, chd):
+    """The closest master piece of the wire of ``cand[k, 1]`` to the slave Gauss point ``xs``.
+
+    Scans the candidates ``k .. k1`` of that wire (they are sorted by master
+    wire). Returns (next k, master piece or -1, squared distance, parameter v).
+    """
+    wire = piece_wire[cand[k, 1]]
+    kk = k
+    best = -1
+    best_d = np.inf
+    best_v = 0.0
+    while kk < k1 and piece_wire[cand[kk, 1]] == wire:
+        t = cand[kk, 1]
+        _, _, dch = segment_segment_closest(xs, xs, ch0[t], ch1[t])
+        lim = rs + piece_radius[t] + chd[t]
+        if dch >= lim * lim:
+            kk += 1
+            continue
+        ok, v = _piece_project(x, xs, piece_nodes[t], piece_coef[t])
+        if ok and v >= 0.0 and v < 1.0:
+            Bt, _, _ = _piece_eval(x, piece_nodes[t], piece_coef[t], v)
+            dv_ = xs - Bt
+            dd = dv_ @ dv_
+            if dd < best_d:
+                best_d, best, best_v = dd, t, v
+        kk += 1
+    return kk, best, best_d, best_v
+
+
+@njit(cache=True)
+def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radius, piece_len0, piece_prev,
+                          piece_next, cand, gp_u, gp_w, eps_point, eps_line, kt, mu, stick_only, g0, s_lo, s_hi,
+                          n_partner, n_slot, h_keys, h_tau, want_jac, node_w):
+    """Wire-wire contact between C1 centreline pieces; ``cand`` sorted by slave, master wire.
+
+    Point contact at the closest points of two pieces (interior to both),
+    weighted by w(angle); line contact by Gauss points of the slave piece
+    projected on the closest piece of each master wire, weighted by
+    (1 - w) x Gauss weight x reference length. History keys:
+    ((slave * n_partner + master wire) * n_slot + slot), slot 0 for point
+    contact (falling back to the neighbouring slave pieces' entries, so a
+    crossing keeps its history when it moves on to the next piece) and
+    1 + Gauss index for line contact.
+
+    ``node_w``: contact weight per node in [0, 1] (0 inside a zone where
+    wire-wire contact is off, ramping up next to it). A contact point's
+    force and tangent are scaled by the product of the two pieces' weights
+    interpolated at its parameters (their derivatives through the contact
+    parameters are part of the tangent), so that a crossing that slides out of an excluded zone
+    takes up its force gradually instead of at once.
+    """
+    ng = gp_u.shape[0]
+    nc = cand.shape[0]
+    Xl = np.zeros((6, 3))
+    Xnl = np.zeros((6, 3))
+    c = np.zeros(6)
+    Cp = np.zeros((6, 2))
+    Cpp = np.zeros((6, 2, 2))
+    nodes6 = np.zeros(6, dtype=np.int64)
+    no_p = np.zeros(18)
+    dw = np.zeros(18)
+    dzw = np.zeros(18)
+    Pu = np.zeros(18)
+    Pv = np.zeros(18)
+    # chords and deviation bounds of the pieces that appear (cheap rejection tests)
+    npc = piece_nodes.shape[0]
+    ch0 = np.zeros((npc, 3))
+    ch1 = np.zeros((npc, 3))
+    chd = np.full(npc, -1.0)
+    for k in range(nc):
+        for q in range(2):
+            pc_ = cand[k, q]
+            if chd[pc_] < 0.0:
+                a_, b_, d_ = _chord(x, piece_nodes[pc_], piece_coef[pc_])
+                ch0[pc_] = a_
+                ch1[pc_] = b_
+                chd[pc_] = d_
+    m_total = 0
+    nodes, R, J, fi, ii, keys = _alloc(0, 6, want_jac)
+    for sweep in range(2):
+        m = 0
+        if sweep == 1:
+            nodes, R, J, fi, ii, keys = _alloc(m_total, 6, want_jac)
+        k0 = 0
+        while k0 < nc:
+            s = cand[k0, 0]
+            k1 = _slave_run_end(cand, k0)
+            ns_ = piece_nodes[s]
+            cs_ = piece_coef[s]
+            rs = piece_radius[s]
+            # ---- point contact
+            for k in range(k0, k1):
+                t = cand[k, 1]
+                nt_ = piece_nodes[t]
+                ct_ = piece_coef[t]
+                ok, u, v, Bs, off = _point_closest(x, ns_, cs_, rs, ch0[s], ch1[s], chd[s], nt_, ct_,
+                                                   piece_radius[t], ch0[t], ch1[t], chd[t])
+                if not ok:
+                    continue
+                cu, cu1, cu2, cv, cv1, cv2, w = _pair_frame(x, ns_, cs_, u, nt_, ct_, v, Xl, s_lo, s_hi, no_p)
+                if w <= 0.0:
+                    continue
+                if sweep == 0:
+                    m += 1
+                    continue
+                dist, dg, Hg, n, dn, cc, dc, du, ddu = _pair_geometry(xn, ns_, nt_, Xl, Xnl, nodes6, cu, cu1, cu2,
+                                                                      cv, cv1, cv2, 2, c, Cp, Cpp, want_jac)
+                if want_jac:
+                    Pu = _param_gradient(dc, cu1, 0)
+                    Pv = -_param_gradient(dc, cv1, 3)
+                    w, dw = _angle_weight_tangents(Xl[0:3], cu1, cu2, Pu, Xl[3:6], cv1, cv2, Pv, s_lo, s_hi, True)
+                g = dist - off
+                partner = piece_wire[t]
+                key = (s * n_partner + partner) * n_slot
+                alt1 = (piece_prev[s] * n_partner + partner) * n_slot if piece_prev[s] >= 0 else -1
+                alt2 = (piece_next[s] * n_partner + partner) * n_slot if piece_next[s] >= 0 else -1
+                tau = _history(h_keys, h_tau, key, alt1, alt2)
+                Rk, Jk, tn, tt, stick = _penalty_friction(g, dg, Hg, n, dn, cc, dc, du, ddu, eps_point,
+                                                          kt * eps_point, mu, stick_only, 1.0, tau, want_jac, g0)
+                zs, zs1 = _zone_weight(node_w, ns_, cu, cu1)
+                zt, zt1 = _zone_weight(node_w, nt_, cv, cv1)
+                zw = zs * zt
+                if want_jac:
+                    # d(zw)/dq through the contact parameters: zs' zt du/dq + zs zt' dv/dq
+                    for b in range(18):
+                        dzw[b] = zs1 * zt * Pu[b] + zs * zt1 * Pv[b]
+                    for a in range(18):
+                        for b in range(18):
+                            Jk[a, b] = zw * (w * Jk[a, b] + Rk[a] * dw[b]) + w * Rk[a] * dzw[b]
+                Rk = (zw * w) * Rk
+                _store(m, nodes, R, J, fi, ii, keys, nodes6, Rk, Jk, want_jac, g, tn, tt, w * zw, Bs, n,
+                       _slip_increment(du, n), KIND_POINT, s, t, partner, 0, stick, key)
+                fi[m, FI_ZONE] = zw
+                m += 1
+            # ---- line contact, per Gauss point and master wire
+            for gi in range(ng):
+                xs, _, _ = _piece_eval(x, ns_, cs_, gp_u[gi])
+                k = k0
+                while k < k1:
+                    wire = piece_wire[cand[k, 1]]
+                    k, t, best_d, best_v = _line_master(x, xs, rs, cand, k, k1, piece_nodes, piece_coef, piece_wire,
+                                                        piece_radius, ch0, ch1, chd)
+                    if t < 0:
+                        continue
+                    off = rs + piece_radius[t]
+                    if best_d >= off * off or best_d <= 0.0:
+                        continue
+                    nt_ = piece_nodes[t]
+                    ct_ = piece_coef[t]
+                    cu, cu1, cu2, cv, cv1, cv2, w = _pair_frame(x, ns_, cs_, gp_u[gi], nt_, ct_, best_v, Xl, s_lo,
+                                                                s_hi, no_p)
+                    if w >= 1.0:
+                        continue
+                    if sweep == 0:
+                        m += 1
+                        continue
+                    dist, dg, Hg, n, dn, cc, dc, du, ddu = _pair_geometry(xn, ns_, nt_, Xl, Xnl, nodes6, cu, cu1,
+                                                                          cu2, cv, cv1, cv2, 1, c, Cp, Cpp, want_jac)
+                    if want_jac:
+                        Pv = -_param_gradient(dc, cv1, 3)
+                    if want_jac and w > 0.0:
+                        w, dw = _angle_weight_tangents(Xl[0:3], cu1, cu2, no_p, Xl[3:6], cv1, cv2, Pv, s_lo, s_hi,
+                                                       True)
+                    g = dist - off
+                    partner = wire
+                    key = (s * n_partner + partner) * n_slot + 1 + gi
+                    tau = _history(h_keys, h_tau, key, -1, -1)
+                    omega = gp_w[gi] * piece_len0[s]
+                    Rk, Jk, tn, tt, stick = _penalty_friction(g, dg, Hg, n, dn, cc, dc, du, ddu, eps_line,
+                                                              kt * eps_line, mu, stick_only, omega, tau, want_jac, g0)
+                    if w > 0.0:
+                        if want_jac:
+                            for a in range(18):
+                                for b in range(18):
+                                    Jk[a, b] = (1.0 - w) * Jk[a, b] - Rk[a] * dw[b]
+                        Rk = (1.0 - w) * Rk
+                    zs, _ = _zone_weight(node_w, ns_, cu, cu1)  # at a fixed Gauss point
+                    zt, zt1 = _zone_weight(node_w, nt_, cv, cv1)
+                    zw = zs * zt
+                    if zw < 1.0:
+                        if want_jac:
+                            for a in range(18):
+                                for b in range(18):
+                                    Jk[a, b] = zw * Jk[a, b] + Rk[a] * zs * zt1 * Pv[b]
+                        Rk = zw * Rk
+                    _store(m, nodes, R, J, fi, ii, keys, nodes6, Rk, Jk, want_jac, g, tn, tt,
+                           omega * (1.0 - w) * zw, xs, n, _slip_increment(du, n), KIND_LINE, s, t, partner, 1 + gi,
+                           stick, key)
+                    fi[m, FI_ZONE] = zw
+                    m += 1
+            k0 = k1
+        if sweep == 0:
+            m_total = m
+    return nodes, R, J, fi, ii, keys
