@@ -1,12 +1,11 @@
-"""Aneurysm anatomies: the wall surface with its tags, outlets and neck.
+"""Aneurysm anatomies: where they come from, and the wall as a dolfinx mesh.
 
-An :class:`Anatomy` is what the wall model and the deployment consume: a
-triangulated lumen surface in mm whose triangles are oriented outward (out of
-the lumen), tagged :data:`~contour_fenicsx.tags.SAC` or
-:data:`~contour_fenicsx.tags.PARENT_VESSEL`, with its open ends (outlets, facet
-tag ``100 + k``) and, when there is one, the neck: the rim as an ordered closed
-loop of mesh vertices, the neck plane (centre and unit normal pointing into the
-sac) and the dome point (the sac vertex farthest from the neck plane).
+An :class:`Anatomy` is the tagged lumen surface the wall model and the
+deployment consume (its data, assembly and folder format are in
+:mod:`contour_fenicsx.meshes.anatomy_data`, re-exported here): triangles in mm
+oriented outward, tagged :data:`~contour_fenicsx.tags.SAC` or
+:data:`~contour_fenicsx.tags.PARENT_VESSEL`, with its outlets (facet tag
+``100 + k``) and its neck (rim loop, neck plane, dome point).
 
 Where anatomies come from:
 
@@ -17,456 +16,59 @@ Where anatomies come from:
   segmentations).
 
 :func:`wall_mesh` turns an anatomy into a distributed dolfinx mesh with the
-cell and facet tags; :func:`save_anatomy` / :func:`load_anatomy` write and read
-the folder format (``anatomy.json`` + ``wall.vtp``).
+cell and facet tags (through the one surface-mesh builder,
+:func:`contour_fenicsx.wall.surfaces.surface_mesh`); :func:`save_anatomy` /
+:func:`load_anatomy` write and read the folder format (``anatomy.json`` +
+``wall.vtp``).
 """
 
 from __future__ import annotations
 
-import json
-import math
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from contour_fenicsx import tags
 from contour_fenicsx.errors import InputError
-from contour_fenicsx.meshes.surface_checks import (
-    boundary_loops,
-    check_surface,
-    edge_topology,
-    edge_triangle_pairs,
-    orientation_components,
-    ray_crossings,
-    triangle_areas,
-    triangle_components,
-    triangle_quality,
+from contour_fenicsx.meshes.anatomy import CASES, generate_case
+from contour_fenicsx.meshes.anatomy_data import (
+    ANATOMY_JSON,
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    WALL_VTP,
+    Anatomy,
+    Neck,
+    Outlet,
+    anatomy_to_dict,
+    assemble_anatomy,
+    load_anatomy,
+    make_neck,
+    make_outlet,
+    on_rank0,
+    save_anatomy,
+    validate_anatomy,
 )
 
-#: Name and version of the folder format written by :func:`save_anatomy`.
-FORMAT_NAME = "contour-fenicsx-anatomy"
-FORMAT_VERSION = 1
-ANATOMY_JSON = "anatomy.json"
-WALL_VTP = "wall.vtp"
+if TYPE_CHECKING:
+    from contour_fenicsx.wall.surfaces import SurfaceMesh
 
 
-# ---------------------------------------------------------------------------
-# data
-# ---------------------------------------------------------------------------
+def get_anatomy(spec: str | Path, *, comm=None, edge_length_mm: float | None = None, cache: bool = True) -> Anatomy:
+    """A bundled case (``"I"``, ``"II"``, ``"III"``) or an anatomy folder, on every rank of ``comm``.
 
-
-@dataclass(frozen=True, eq=False)
-class Outlet:
-    """An open end of the vessel tree (clamped by the wall model).
-
-    Attributes:
-        tag: Facet tag of its boundary edges (``100 + k``, ``k`` 1-based).
-        vertices: Ordered closed loop of vertex indices (first not repeated).
-        center: Centroid of the loop, mm.
-        normal: Unit normal of the loop, pointing out of the lumen.
-        diameter_mm: Equivalent diameter ``2 sqrt(A / pi)`` of the area ``A``
-            the loop encloses.
+    Bundled cases are generated with gmsh on rank 0 (or read from the user
+    cache, see :func:`contour_fenicsx.meshes.anatomy.generate_case`) and
+    broadcast. ``edge_length_mm`` applies to bundled cases only.
     """
-
-    tag: int
-    vertices: np.ndarray
-    center: np.ndarray
-    normal: np.ndarray
-    diameter_mm: float
-
-
-@dataclass(frozen=True, eq=False)
-class Neck:
-    """The aneurysm neck.
-
-    Attributes:
-        rim_vertices: Ordered closed loop of vertex indices (first not
-            repeated) where sac and parent-vessel triangles meet; it runs
-            counter-clockwise seen from the sac (around ``normal``).
-        center: Area centroid of the rim polygon, mm.
-        normal: Unit normal of the neck plane, pointing into the sac.
-        dome_point: The sac vertex farthest from the neck plane, mm.
-    """
-
-    rim_vertices: np.ndarray
-    center: np.ndarray
-    normal: np.ndarray
-    dome_point: np.ndarray
+    s = str(spec)
+    if s in CASES:
+        return on_rank0(comm, lambda: generate_case(s, edge_length_mm=edge_length_mm, cache=cache))
+    if edge_length_mm is not None:
+        raise InputError("edge_length_mm applies to the bundled cases only; remesh a folder with `contour-fenicsx anatomy`")
+    return load_anatomy(s, comm=comm)
 
 
-@dataclass(frozen=True, eq=False)
-class Anatomy:
-    """A tagged aneurysm wall surface (units mm).
-
-    Attributes:
-        points: (n, 3) vertex coordinates.
-        triangles: (m, 3) vertex indices, oriented outward (out of the lumen).
-        cell_tags: (m,) :data:`~contour_fenicsx.tags.SAC` or
-            :data:`~contour_fenicsx.tags.PARENT_VESSEL` per triangle.
-        outlets: The open ends, outlet ``k`` has tag ``100 + k``.
-        neck: The neck, or ``None`` (surface imported with ``--no-neck``).
-        name: A short label ("case-I", the file name, ...).
-        source: How it was made (generator and parameters, or file and options).
-    """
-
-    points: np.ndarray
-    triangles: np.ndarray
-    cell_tags: np.ndarray
-    outlets: tuple[Outlet, ...]
-    neck: Neck | None
-    name: str = "anatomy"
-    source: dict = field(default_factory=dict)
-
-    @property
-    def rim_points(self) -> np.ndarray | None:
-        """The neck rim as an ordered closed polyline (n, 3), or ``None``."""
-        return None if self.neck is None else self.points[self.neck.rim_vertices]
-
-    def axis_room_mm(self) -> float:
-        """Distance from the neck centre along the neck normal to the sac wall (mm): the room ahead of a
-        catheter that comes in on the neck axis. ``nan`` without a neck or when the axis misses the sac.
-        """
-        if self.neck is None:
-            return float("nan")
-        hits = ray_crossings(self.points, self.triangles[self.cell_tags == tags.SAC], self.neck.center,
-                             self.neck.normal)
-        return float(hits[0]) if len(hits) else float("nan")
-
-    def outlet_edges(self) -> tuple[np.ndarray, np.ndarray]:
-        """Boundary edges (k, 2) of all outlets and their facet tags (k,)."""
-        edges, values = [], []
-        for o in self.outlets:
-            v = o.vertices
-            edges.append(np.c_[v, np.roll(v, -1)])
-            values.append(np.full(len(v), o.tag, dtype=np.int32))
-        if not edges:
-            return np.empty((0, 2), dtype=np.int64), np.empty(0, dtype=np.int32)
-        return np.concatenate(edges).astype(np.int64), np.concatenate(values)
-
-    def summary(self) -> dict[str, Any]:
-        """Geometry figures of the anatomy (the JSON of ``contour-fenicsx anatomy``).
-
-        Keys: ``name``, ``area_mm2``, ``n_triangles``, ``n_vertices``,
-        ``n_outlets``, ``outlet_diameters_mm``, ``outlet_tags``,
-        ``enclosed_volume_mm3`` (lumen closed by flat caps at the outlets),
-        ``edge_length_mm`` (``min``, ``mean``, ``max``),
-        ``min_triangle_quality`` (4 sqrt(3) A / sum l^2, 1 = equilateral),
-        and the neck keys ``neck_rim_length_mm``, ``neck_diameter_mm``
-        (L / pi), ``neck_center``, ``neck_normal``, ``dome_point``,
-        ``dome_height_mm``, ``sac_area_mm2``, ``sac_volume_mm3`` (enclosed
-        by the sac and the cone from the neck centre to the rim, which is
-        the neck disc for a planar rim); the neck keys are ``None`` without
-        a neck.
-        """
-        p, t = self.points, self.triangles
-        areas = triangle_areas(p, t)
-        e = edge_topology(t).edges
-        lengths = np.linalg.norm(p[e[:, 1]] - p[e[:, 0]], axis=1)
-        out: dict[str, Any] = {
-            "name": self.name,
-            "area_mm2": float(areas.sum()),
-            "n_triangles": int(len(t)),
-            "n_vertices": int(len(p)),
-            "n_outlets": len(self.outlets),
-            "outlet_diameters_mm": [float(o.diameter_mm) for o in self.outlets],
-            "outlet_tags": [int(o.tag) for o in self.outlets],
-            "enclosed_volume_mm3": enclosed_volume(p, t, [o.vertices for o in self.outlets]),
-            "edge_length_mm": {
-                "min": float(lengths.min()),
-                "mean": float(lengths.mean()),
-                "max": float(lengths.max()),
-            },
-            "min_triangle_quality": float(triangle_quality(p, t).min()),
-        }
-        neck_keys = {
-            "neck_rim_length_mm": None,
-            "neck_diameter_mm": None,
-            "neck_center": None,
-            "neck_normal": None,
-            "dome_point": None,
-            "dome_height_mm": None,
-            "sac_area_mm2": None,
-            "sac_volume_mm3": None,
-        }
-        if self.neck is not None:
-            n = self.neck
-            rim = self.rim_points
-            L = loop_length(rim)
-            sac = self.cell_tags == tags.SAC
-            neck_keys.update(
-                neck_rim_length_mm=L,
-                neck_diameter_mm=L / math.pi,
-                neck_center=n.center.tolist(),
-                neck_normal=n.normal.tolist(),
-                dome_point=n.dome_point.tolist(),
-                dome_height_mm=float(np.dot(n.dome_point - n.center, n.normal)),
-                sac_area_mm2=float(areas[sac].sum()),
-                sac_volume_mm3=cone_closed_volume(p, t[sac], n.center),
-            )
-        out.update(neck_keys)
-        return out
-
-
-# ---------------------------------------------------------------------------
-# geometry of loops and closed surfaces (pure numpy)
-# ---------------------------------------------------------------------------
-
-
-def loop_length(points: np.ndarray) -> float:
-    """Length of a closed polyline (n, 3) (the last point connects to the first)."""
-    p = np.asarray(points, dtype=float)
-    return float(np.linalg.norm(np.roll(p, -1, axis=0) - p, axis=1).sum())
-
-
-def loop_vector_area(points: np.ndarray) -> np.ndarray:
-    """Vector area ``1/2 sum x_i x x_{i+1}`` of a closed polyline (direction by its orientation)."""
-    p = np.asarray(points, dtype=float)
-    c = p.mean(axis=0)
-    q = p - c
-    return 0.5 * np.cross(q, np.roll(q, -1, axis=0)).sum(axis=0)
-
-
-def loop_centroid(points: np.ndarray, normal: np.ndarray) -> np.ndarray:
-    """Area centroid of a closed polyline's polygon as seen along ``normal``.
-
-    Exact for planar polygons (also non-convex ones); for a non-planar loop it
-    is the area centroid of the fan from its vertex mean.
-    """
-    p = np.asarray(points, dtype=float)
-    m = p.mean(axis=0)
-    a, b = p - m, np.roll(p, -1, axis=0) - m
-    w = 0.5 * np.cross(a, b) @ np.asarray(normal, dtype=float)
-    if abs(w.sum()) < 1e-300:
-        return m
-    g = m + (a + b) / 3.0
-    return (w[:, None] * g).sum(axis=0) / w.sum()
-
-
-def cone_closed_volume(points: np.ndarray, triangles: np.ndarray, apex: np.ndarray) -> float:
-    """Volume enclosed by outward triangles and the cone from ``apex`` over their boundary.
-
-    ``1/6 sum (p0 - a) . ((p1 - a) x (p2 - a))``: cone triangles contain the
-    apex and contribute nothing, so any closing cone from ``apex`` is implied
-    (for a planar boundary with ``apex`` in its plane, the flat disc).
-    """
-    p = np.asarray(points, dtype=float) - np.asarray(apex, dtype=float)
-    t = np.asarray(triangles, dtype=np.int64)
-    if len(t) == 0:
-        return 0.0
-    return float(np.einsum("ij,ij->i", p[t[:, 0]], np.cross(p[t[:, 1]], p[t[:, 2]])).sum() / 6.0)
-
-
-def enclosed_volume(points: np.ndarray, triangles: np.ndarray, loops: list[np.ndarray]) -> float:
-    """Signed volume of the surface closed by fans over the boundary ``loops``.
-
-    The loops must follow the triangles' orientation (as
-    :func:`~contour_fenicsx.meshes.surface_checks.boundary_loops` returns
-    them); positive when the triangles point outward.
-    """
-    p = np.asarray(points, dtype=float)
-    t = np.asarray(triangles, dtype=np.int64)
-    origin = p.mean(axis=0)
-    v = cone_closed_volume(p, t, origin)
-    for loop in loops:
-        c = p[loop].mean(axis=0) - origin
-        a = p[np.roll(loop, -1)] - origin  # cap triangles (c, loop[i+1], loop[i])
-        b = p[loop] - origin
-        v += float(np.einsum("j,ij->i", c, np.cross(a, b)).sum() / 6.0)
-    return v
-
-
-def _edge_loops(edges: np.ndarray) -> list[np.ndarray]:
-    """Chain undirected edges (k, 2) into closed vertex loops; InputError if they do not close."""
-    adj: dict[int, list[int]] = {}
-    for a, b in np.asarray(edges, dtype=np.int64):
-        adj.setdefault(int(a), []).append(int(b))
-        adj.setdefault(int(b), []).append(int(a))
-    bad = [v for v, nb in adj.items() if len(nb) != 2]
-    if bad:
-        raise InputError(f"the edges do not form simple closed loops (vertex {bad[0]} has {len(adj[bad[0]])} edges)")
-    loops, seen = [], set()
-    for start in sorted(adj):
-        if start in seen:
-            continue
-        loop, prev, v = [start], -1, start
-        seen.add(start)
-        while True:
-            a, b = adj[v]
-            nxt = a if a != prev else b
-            if nxt == start:
-                break
-            loop.append(nxt)
-            seen.add(nxt)
-            prev, v = v, nxt
-        loops.append(np.array(loop, dtype=np.int64))
-    return loops
-
-
-def interface_loops(triangles: np.ndarray, labels: np.ndarray, a: int, b: int) -> list[np.ndarray]:
-    """Closed vertex loops along the edges shared by a triangle labelled ``a`` and one labelled ``b``."""
-    t = np.asarray(triangles, dtype=np.int64)
-    topo = edge_topology(t)
-    lab = np.asarray(labels)
-    inner, t0, t1 = edge_triangle_pairs(topo)
-    sel = ((lab[t0] == a) & (lab[t1] == b)) | ((lab[t0] == b) & (lab[t1] == a))
-    if not np.any(sel):
-        return []
-    return _edge_loops(topo.edges[inner[sel]])
-
-
-# ---------------------------------------------------------------------------
-# construction
-# ---------------------------------------------------------------------------
-
-
-def _unit(v: np.ndarray, what: str) -> np.ndarray:
-    v = np.asarray(v, dtype=float).reshape(3)
-    n = float(np.linalg.norm(v))
-    if not math.isfinite(n) or n == 0.0:
-        raise InputError(f"{what} must be a non-zero finite vector, got {v.tolist()}")
-    return v / n
-
-
-def make_outlet(points: np.ndarray, loop: np.ndarray, tag: int) -> Outlet:
-    """An :class:`Outlet` from a boundary loop that follows the outward triangles' orientation."""
-    va = loop_vector_area(points[loop])
-    area = float(np.linalg.norm(va))
-    normal = -va / area if area > 0 else np.zeros(3)  # the loop runs clockwise seen from outside
-    return Outlet(
-        tag=int(tag),
-        vertices=np.asarray(loop, dtype=np.int64),
-        center=points[loop].mean(axis=0),
-        normal=normal,
-        diameter_mm=2.0 * math.sqrt(area / math.pi),
-    )
-
-
-def assemble_anatomy(
-    points: np.ndarray,
-    triangles: np.ndarray,
-    cell_tags: np.ndarray,
-    *,
-    neck_normal: np.ndarray | None = None,
-    outlet_order: list[np.ndarray] | None = None,
-    name: str = "anatomy",
-    source: dict | None = None,
-) -> Anatomy:
-    """Build a checked, outward-oriented :class:`Anatomy` from raw arrays.
-
-    Orients the triangles consistently and outward (the lumen closed by flat
-    caps at its open ends must have a positive volume), finds the outlets as
-    the boundary loops and the rim as the loop between SAC and PARENT_VESSEL
-    triangles.
-
-    Args:
-        points, triangles, cell_tags: The surface and its per-triangle tags
-            (SAC / PARENT_VESSEL).
-        neck_normal: Approximate neck-plane normal pointing into the sac
-            (orientation is taken from the sac side when ``None``, and the
-            direction from a plane fit of the rim). Ignored without SAC
-            triangles.
-        outlet_order: Points (one per outlet) that fix the outlet numbering:
-            outlet ``k`` is the loop whose centroid is nearest to
-            ``outlet_order[k-1]``. Default: by decreasing diameter.
-        name, source: Labels stored with the anatomy.
-
-    Raises:
-        InputError: broken topology, a surface in several pieces, a sac that
-            does not meet the vessel along one closed loop.
-    """
-    p = np.ascontiguousarray(points, dtype=float)
-    t = np.ascontiguousarray(triangles, dtype=np.int64).copy()
-    ct = np.ascontiguousarray(cell_tags, dtype=np.int32)
-    if ct.shape != (len(t),):
-        raise InputError(f"cell_tags must have one value per triangle ({len(t)}), got {ct.shape}")
-    unknown = set(np.unique(ct).tolist()) - {tags.SAC, tags.PARENT_VESSEL}
-    if unknown:
-        raise InputError(f"cell tags must be SAC={tags.SAC} or PARENT_VESSEL={tags.PARENT_VESSEL}, got {sorted(unknown)}")
-    check_surface(p, t, what=name, require_consistent_orientation=False)
-    flip, consistent = orientation_components(t)
-    if not consistent:
-        raise InputError(f"{name}: the surface is not orientable; it cannot be a vessel wall")
-    t[flip] = t[flip][:, ::-1]
-    if len(np.unique(triangle_components(t))) != 1:
-        raise InputError(f"{name}: the surface has several separate pieces; keep the connected vessel tree only")
-    loops = boundary_loops(t)
-    if enclosed_volume(p, t, loops) < 0:
-        t = t[:, ::-1].copy()
-        loops = boundary_loops(t)
-    check_surface(p, t, what=name)
-
-    # outlets, numbered
-    if outlet_order is None:
-        diam = [make_outlet(p, lp, 101).diameter_mm for lp in loops]
-        order = list(np.argsort(-np.asarray(diam), kind="stable"))
-    else:
-        if len(outlet_order) != len(loops):
-            raise InputError(f"{name}: {len(loops)} open ends found, {len(outlet_order)} outlet positions given")
-        cen = np.array([p[lp].mean(axis=0) for lp in loops])
-        order = [int(np.argmin(np.linalg.norm(cen - np.asarray(q, float), axis=1))) for q in outlet_order]
-        if len(set(order)) != len(order):
-            raise InputError(f"{name}: outlet positions do not match the open ends one to one")
-    outlets = tuple(make_outlet(p, loops[i], tags.outlet_tag(k + 1)) for k, i in enumerate(order))
-
-    neck = None
-    if np.any(ct == tags.SAC):
-        rims = interface_loops(t, ct, tags.SAC, tags.PARENT_VESSEL)
-        if len(rims) != 1:
-            raise InputError(
-                f"{name}: the sac must meet the parent vessel along exactly one closed loop, found {len(rims)}"
-            )
-        neck = make_neck(p, t, ct, rims[0], normal=neck_normal)
-        sac_open = [lp for lp in boundary_loops(t[ct == tags.SAC]) if len(lp)]
-        if len(sac_open) != 1:
-            raise InputError(f"{name}: the sac has open ends other than the neck; it must be a closed cap")
-    return Anatomy(points=p, triangles=t, cell_tags=ct, outlets=outlets, neck=neck, name=name, source=dict(source or {}))
-
-
-def make_neck(
-    points: np.ndarray,
-    triangles: np.ndarray,
-    cell_tags: np.ndarray,
-    rim: np.ndarray,
-    *,
-    normal: np.ndarray | None = None,
-) -> Neck:
-    """The :class:`Neck` from a rim loop: plane, centre, orientation and dome point."""
-    p = points
-    sac_vertices = np.unique(triangles[cell_tags == tags.SAC])
-    rim_p = p[rim]
-    if normal is None:
-        q = rim_p - rim_p.mean(axis=0)
-        n = np.linalg.svd(q, full_matrices=False)[2][-1]
-    else:
-        n = _unit(normal, "the neck normal")
-    c0 = rim_p.mean(axis=0)
-    if np.dot(p[sac_vertices].mean(axis=0) - c0, n) < 0:
-        n = -n
-    if np.dot(loop_vector_area(rim_p), n) < 0:
-        rim = rim[::-1]
-    rim = np.roll(rim, -int(np.argmin(rim)))  # deterministic start (keeps the orientation)
-    center = loop_centroid(p[rim], n)
-    height = (p[sac_vertices] - center) @ n
-    dome = p[sac_vertices[int(np.argmax(height))]]
-    return Neck(rim_vertices=np.asarray(rim, dtype=np.int64), center=center, normal=n, dome_point=dome.copy())
-
-
-# ---------------------------------------------------------------------------
-# dolfinx
-# ---------------------------------------------------------------------------
-
-
-class WallMesh(NamedTuple):
-    """A distributed dolfinx wall mesh and its tags."""
-
-    mesh: Any
-    cell_tags: Any
-    facet_tags: Any
-
-
-def wall_mesh(anatomy: Anatomy, comm, *, rank: int = 0, ghost_mode: str = "shared_facet") -> WallMesh:
+def wall_mesh(anatomy: Anatomy | None, comm, *, rank: int = 0, ghost_mode: str = "shared_facet") -> SurfaceMesh:
     """The anatomy as a dolfinx mesh (triangles, gdim 3) with cell and facet tags.
 
     Collective on ``comm``. The mesh is built from the arrays on ``rank`` (the
@@ -482,42 +84,19 @@ def wall_mesh(anatomy: Anatomy, comm, *, rank: int = 0, ghost_mode: str = "share
         rank: The rank that holds the data.
         ghost_mode: ``"shared_facet"`` (default; interior-facet integrals in
             parallel need it) or ``"none"``.
-    """
-    import basix.ufl
-    import ufl
-    from dolfinx import mesh as dmesh
-    from dolfinx.graph import adjacencylist
-    from dolfinx.io import distribute_entity_data
 
-    modes = {"shared_facet": dmesh.GhostMode.shared_facet, "none": dmesh.GhostMode.none}
-    if ghost_mode not in modes:
-        raise InputError(f"ghost_mode must be one of {sorted(modes)}, got {ghost_mode!r}")
-    domain = ufl.Mesh(basix.ufl.element("Lagrange", "triangle", 1, shape=(3,)))
-    if comm.rank == rank:
-        if anatomy is None:
-            raise InputError("wall_mesh: the anatomy is needed on the rank that builds the mesh")
-        x = anatomy.points
-        cells = anatomy.triangles
-        cvals = anatomy.cell_tags.astype(np.int32)
-        edges, evals = anatomy.outlet_edges()
-    else:
-        x = np.empty((0, 3), dtype=float)
-        cells = np.empty((0, 3), dtype=np.int64)
-        cvals = np.empty(0, dtype=np.int32)
-        edges = np.empty((0, 2), dtype=np.int64)
-        evals = np.empty(0, dtype=np.int32)
-    partitioner = dmesh.create_cell_partitioner(modes[ghost_mode], 2)
-    msh = dmesh.create_mesh(comm, cells, domain, x, partitioner)
-    msh.topology.create_connectivity(2, 0)
-    ent, val = distribute_entity_data(msh, 2, cells, cvals)
-    ct = dmesh.meshtags_from_entities(msh, 2, adjacencylist(ent), val.astype(np.int32))
-    ct.name = "cell_tags"
-    msh.topology.create_connectivity(1, 2)
-    msh.topology.create_connectivity(1, 0)
-    ent, val = distribute_entity_data(msh, 1, edges, evals)
-    ft = dmesh.meshtags_from_entities(msh, 1, adjacencylist(ent), val.astype(np.int32))
-    ft.name = "facet_tags"
-    return WallMesh(msh, ct, ft)
+    Returns:
+        The mesh and its tags (unpacks as ``mesh, cell_tags, facet_tags``).
+    """
+    from contour_fenicsx.wall.surfaces import surface_mesh  # lazy: loads dolfinx and the wall model
+
+    if comm.rank != rank:
+        return surface_mesh(comm, None, None, orient=False, check=False, rank=rank, ghost_mode=ghost_mode)
+    if anatomy is None:
+        raise InputError("wall_mesh: the anatomy is needed on the rank that builds the mesh")
+    edges, evals = anatomy.outlet_edges()
+    return surface_mesh(comm, anatomy.points, anatomy.triangles, cell_values=anatomy.cell_tags, edges=edges,
+                        edge_values=evals, orient=False, check=False, rank=rank, ghost_mode=ghost_mode)
 
 
 def local_vertex_indices(mesh, input_indices: np.ndarray) -> np.ndarray:
@@ -538,187 +117,23 @@ def local_vertex_indices(mesh, input_indices: np.ndarray) -> np.ndarray:
     return out
 
 
-# ---------------------------------------------------------------------------
-# folder format
-# ---------------------------------------------------------------------------
-
-
-def anatomy_to_dict(anatomy: Anatomy) -> dict[str, Any]:
-    """The JSON document of ``anatomy.json`` (everything but the triangles)."""
-    neck = None
-    if anatomy.neck is not None:
-        n = anatomy.neck
-        neck = {
-            "rim_vertices": n.rim_vertices.tolist(),
-            "rim_points": anatomy.rim_points.tolist(),
-            "center": n.center.tolist(),
-            "normal": n.normal.tolist(),
-            "dome_point": n.dome_point.tolist(),
-        }
-    return {
-        "format": FORMAT_NAME,
-        "version": FORMAT_VERSION,
-        "units": "mm",
-        "name": anatomy.name,
-        "source": anatomy.source,
-        "surface": WALL_VTP,
-        "tags": {"sac": tags.SAC, "parent_vessel": tags.PARENT_VESSEL, "outlet_base": tags.OUTLET_BASE},
-        "outlets": [
-            {
-                "tag": o.tag,
-                "vertices": o.vertices.tolist(),
-                "center": o.center.tolist(),
-                "normal": o.normal.tolist(),
-                "diameter_mm": o.diameter_mm,
-            }
-            for o in anatomy.outlets
-        ],
-        "neck": neck,
-        "summary": anatomy.summary(),
-    }
-
-
-def save_anatomy(anatomy: Anatomy, folder: str | Path) -> list[Path]:
-    """Write ``anatomy.json`` and ``wall.vtp`` into ``folder`` (serial; call on one rank).
-
-    The VTP file holds the triangles with the cell array ``cell_tag``; the
-    JSON holds the outlets, the neck, the source and the summary. Each file is
-    written atomically.
-    """
-    from contour_fenicsx.io.results import atomic_write_json
-    from contour_fenicsx.io.surfaces import write_surface
-
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    vtp = folder / WALL_VTP
-    write_surface(vtp, anatomy.points, anatomy.triangles, cell_data={"cell_tag": anatomy.cell_tags})
-    js = folder / ANATOMY_JSON
-    atomic_write_json(js, anatomy_to_dict(anatomy))
-    return [js, vtp]
-
-
-def load_anatomy(folder: str | Path, *, comm=None) -> Anatomy:
-    """Read a folder written by :func:`save_anatomy` (or ``contour-fenicsx anatomy``).
-
-    With ``comm``, rank 0 reads and the anatomy is broadcast to every rank.
-
-    Raises:
-        InputError: missing files, another format or version, data that do
-            not agree with each other.
-    """
-    if comm is not None and comm.size > 1:
-        return _on_rank0(comm, lambda: load_anatomy(folder))
-    from contour_fenicsx.io.surfaces import read_vtp_with_cell_data
-
-    folder = Path(folder)
-    js = folder / ANATOMY_JSON
-    if not js.is_file():
-        raise InputError(f"{folder} is not an anatomy folder: {ANATOMY_JSON} is missing (write one with `contour-fenicsx anatomy --out DIR`)")
-    try:
-        doc = json.loads(js.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise InputError(f"cannot read {js}: {exc}") from None
-    if doc.get("format") != FORMAT_NAME or doc.get("version") != FORMAT_VERSION:
-        raise InputError(
-            f"{js} is not a {FORMAT_NAME} v{FORMAT_VERSION} file (format {doc.get('format')!r}, "
-            f"version {doc.get('version')!r}); regenerate it with `contour-fenicsx anatomy`"
-        )
-    if doc.get("units") != "mm":
-        raise InputError(f"{js}: units must be mm, got {doc.get('units')!r}")
-    points, triangles, cdata = read_vtp_with_cell_data(folder / doc.get("surface", WALL_VTP), "cell_tag")
-    outlets = tuple(
-        Outlet(
-            tag=int(o["tag"]),
-            vertices=np.asarray(o["vertices"], dtype=np.int64),
-            center=np.asarray(o["center"], dtype=float),
-            normal=np.asarray(o["normal"], dtype=float),
-            diameter_mm=float(o["diameter_mm"]),
-        )
-        for o in doc["outlets"]
-    )
-    neck = None
-    if doc.get("neck") is not None:
-        n = doc["neck"]
-        neck = Neck(
-            rim_vertices=np.asarray(n["rim_vertices"], dtype=np.int64),
-            center=np.asarray(n["center"], dtype=float),
-            normal=np.asarray(n["normal"], dtype=float),
-            dome_point=np.asarray(n["dome_point"], dtype=float),
-        )
-    a = Anatomy(
-        points=points,
-        triangles=triangles,
-        cell_tags=cdata.astype(np.int32),
-        outlets=outlets,
-        neck=neck,
-        name=str(doc.get("name", folder.name)),
-        source=dict(doc.get("source") or {}),
-    )
-    validate_anatomy(a, what=str(folder))
-    return a
-
-
-def validate_anatomy(anatomy: Anatomy, *, what: str = "anatomy") -> None:
-    """Check that tags, outlets and neck agree with the triangles; InputError otherwise."""
-    a = anatomy
-    check_surface(a.points, a.triangles, what=what)
-    if a.cell_tags.shape != (len(a.triangles),):
-        raise InputError(f"{what}: one cell tag per triangle expected")
-    loops = boundary_loops(a.triangles)
-    have = sorted(tuple(sorted(lp.tolist())) for lp in loops)
-    given = sorted(tuple(sorted(o.vertices.tolist())) for o in a.outlets)
-    if have != given:
-        raise InputError(f"{what}: the outlets do not match the open ends of the surface")
-    if [o.tag for o in a.outlets] != [tags.outlet_tag(k + 1) for k in range(len(a.outlets))]:
-        raise InputError(f"{what}: outlet tags must be 101, 102, ... in order")
-    has_sac = bool(np.any(a.cell_tags == tags.SAC))
-    if (a.neck is None) == has_sac:
-        raise InputError(f"{what}: a neck must be given exactly when there are sac triangles")
-    if a.neck is not None:
-        rims = interface_loops(a.triangles, a.cell_tags, tags.SAC, tags.PARENT_VESSEL)
-        if len(rims) != 1 or sorted(rims[0].tolist()) != sorted(a.neck.rim_vertices.tolist()):
-            raise InputError(f"{what}: the neck rim is not the loop between sac and vessel triangles")
-
-
-# ---------------------------------------------------------------------------
-# entry point for the deployment
-# ---------------------------------------------------------------------------
-
-
-def get_anatomy(spec: str | Path, *, comm=None, edge_length_mm: float | None = None, cache: bool = True) -> Anatomy:
-    """A bundled case (``"I"``, ``"II"``, ``"III"``) or an anatomy folder, on every rank of ``comm``.
-
-    Bundled cases are generated with gmsh on rank 0 (or read from the user
-    cache, see :func:`contour_fenicsx.meshes.anatomy.generate_case`) and
-    broadcast. ``edge_length_mm`` applies to bundled cases only.
-    """
-    from contour_fenicsx.meshes.anatomy import CASES, generate_case
-
-    s = str(spec)
-    if s in CASES:
-        return _on_rank0(comm, lambda: generate_case(s, edge_length_mm=edge_length_mm, cache=cache))
-    if edge_length_mm is not None:
-        raise InputError("edge_length_mm applies to the bundled cases only; remesh a folder with `contour-fenicsx anatomy`")
-    return load_anatomy(s, comm=comm)
-
-
-def _on_rank0(comm, build):
-    """Run ``build()`` on rank 0 and broadcast its result.
-
-    If it fails, every rank raises (an InputError stays an InputError), so
-    that no rank waits forever for the others.
-    """
-    if comm is None or comm.size == 1:
-        return build()
-    result, error = None, None
-    if comm.rank == 0:
-        try:
-            result = build()
-        except Exception as exc:
-            comm.bcast((None, (isinstance(exc, InputError), str(exc))), root=0)
-            raise
-    result, error = comm.bcast((result, error), root=0)
-    if error is not None:
-        is_input, message = error
-        raise (InputError if is_input else RuntimeError)(f"on rank 0: {message}" if not is_input else message)
-    return result
+__all__ = [
+    "ANATOMY_JSON",
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "WALL_VTP",
+    "Anatomy",
+    "Neck",
+    "Outlet",
+    "anatomy_to_dict",
+    "assemble_anatomy",
+    "get_anatomy",
+    "load_anatomy",
+    "local_vertex_indices",
+    "make_neck",
+    "make_outlet",
+    "on_rank0",
+    "save_anatomy",
+    "validate_anatomy",
+    "wall_mesh",
+]

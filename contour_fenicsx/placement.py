@@ -34,8 +34,13 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from contour_fenicsx.errors import InputError
+from contour_fenicsx.geometry import nearest_ray_hits
+from contour_fenicsx.meshes.braid import BraidGeometry, RigidTransform
+from contour_fenicsx.meshes.braid_diagnostics import braid_diagnostics
+from contour_fenicsx.metrics import neck_coverage, rim_contact_indicator, rim_patches
 
 
 @dataclass(frozen=True)
@@ -85,33 +90,11 @@ class Placement:
         info: Summary numbers (JSON-ready).
     """
 
-    geometry: object
+    geometry: BraidGeometry
     scale: np.ndarray
     centre: np.ndarray
-    transform: object = None
+    transform: RigidTransform | None = None
     info: dict = field(default_factory=dict)
-
-
-def _ray_triangle_distances(origin: np.ndarray, dirs: np.ndarray, tri_pts: np.ndarray, chunk: int = 256) -> np.ndarray:
-    """Nearest positive hit distance of rays ``origin + t d`` with triangles (inf if none)."""
-    v0, v1, v2 = tri_pts[:, 0], tri_pts[:, 1], tri_pts[:, 2]
-    e1, e2 = v1 - v0, v2 - v0
-    s = origin[None, :] - v0  # (T, 3)
-    out = np.full(len(dirs), np.inf)
-    for a in range(0, len(dirs), chunk):
-        d = dirs[a:a + chunk]  # (D, 3)
-        p = np.cross(d[:, None, :], e2[None, :, :])  # (D, T, 3)
-        det = np.einsum("dti,ti->dt", p, e1)
-        ok = np.abs(det) > 1e-14
-        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-        u = np.einsum("dti,ti->dt", p, s) * inv
-        q = np.cross(s, e1)  # (T, 3)
-        v = np.einsum("di,ti->dt", d, q) * inv
-        t = np.einsum("ti,ti->t", q, e2)[None, :] * inv
-        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-9)
-        t = np.where(hit, t, np.inf)
-        out[a:a + chunk] = t.min(axis=1)
-    return out
 
 
 def _frame(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -141,8 +124,6 @@ def fast_placement(geometry, anatomy, *, params: FastPlacementParameters | None 
     Returns:
         The placed braid and its scale factors.
     """
-    from contour_fenicsx.meshes.braid import RigidTransform
-
     params = params or FastPlacementParameters()
     neck = getattr(anatomy, "neck", None)
     if neck is None:
@@ -169,7 +150,7 @@ def fast_placement(geometry, anatomy, *, params: FastPlacementParameters | None 
     B, Phi = np.meshgrid(b_grid, p_grid, indexing="ij")
     dirs = (np.cos(B)[..., None] * axis + (np.sin(B) * np.cos(Phi))[..., None] * e1
             + (np.sin(B) * np.sin(Phi))[..., None] * e2).reshape(-1, 3)
-    rho = _ray_triangle_distances(m, dirs, pts[tris])
+    rho = nearest_ray_hits(m, dirs, pts[tris])
     dn = dirs @ n
     with np.errstate(divide="ignore", invalid="ignore"):
         t_plane = np.where(dn < -1e-12, ((c - m) @ n) / dn, np.inf)
@@ -224,12 +205,11 @@ def fast_placement(geometry, anatomy, *, params: FastPlacementParameters | None 
 
 
 def wall_gaps(points: np.ndarray, anatomy, *, wire_radius_mm: float, wall_thickness_mm: float) -> np.ndarray:
-    """Gap of each point's wire surface to the wall surface (distance to the
-    mid-surface minus ``r_wire + t/2``; negative = penetration), mm.
-    """
-    from scipy.spatial import cKDTree
+    """Gap of each point's wire surface to the wall surface, mm.
 
-    from contour_fenicsx.contact import _kernels as K
+    The distance to the mid-surface minus ``r_wire + t/2``; negative = penetration.
+    """
+    from contour_fenicsx.contact import _kernels as K  # lazy: the contact package loads dolfinx and numba
 
     P = np.ascontiguousarray(anatomy.points, dtype=float)
     T = np.ascontiguousarray(anatomy.triangles, dtype=np.int64)
@@ -275,9 +255,6 @@ def placement_report(
         wall_thickness_mm: Wall thickness (gap convention of the contact engine).
         rim_tolerance_mm: Gap still counted as contact on the rim.
     """
-    from contour_fenicsx.meshes.braid_diagnostics import braid_diagnostics
-    from contour_fenicsx.metrics import neck_coverage, rim_contact_indicator, rim_patches
-
     geo = placement.geometry
     r = 0.5 * geo.params.wire_diameter_mm
     L0 = wire_lengths(reference)

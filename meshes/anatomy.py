@@ -12,9 +12,11 @@ Three phenotypes after the paper's cases, sized for the 7 mm device (units mm):
   tilted ellipsoidal sac with a bleb (lobulation) on the dome, on a gently
   curved vessel, blended by fillets.
 
-And a test geometry with closed-form area and volume,
-:func:`generate_sphere_on_tube` (a sphere on the end of a tube: circular
-neck of the tube's radius).
+And the one sphere-on-tube, :func:`generate_sphere_on_tube`: by default a
+sphere on the end of a tube (circular neck of the tube's radius, closed-form
+area and volume, :func:`sphere_on_tube_reference`); with ``sidewall=True``
+a sphere fused on the side of a straight tube, the sidewall stand-in of the
+wall verification and benchmarks (:func:`contour_fenicsx.wall.surfaces.sphere_on_tube`).
 
 Construction: the vessel and the sac are OCC solids, fused and filleted; the
 solid is split by the neck plane (fragment with a half-space box), so that
@@ -29,7 +31,6 @@ the generating code, so a cached mesh is never stale.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import hashlib
 import json
@@ -37,14 +38,18 @@ import math
 import os
 import shutil
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from contour_fenicsx import tags
+from contour_fenicsx import geometry, tags
 from contour_fenicsx.errors import InputError, require_positive
 from contour_fenicsx.log import get_logger
+from contour_fenicsx.meshes import anatomy_data, gmsh_session, surface_checks
+from contour_fenicsx.meshes.anatomy_data import FORMAT_VERSION, Anatomy, assemble_anatomy, load_anatomy, save_anatomy
+from contour_fenicsx.meshes.gmsh_session import gmsh_model, occ_surface_arrays, set_uniform_size
 
 log = get_logger(__name__)
 
@@ -125,52 +130,10 @@ class CaseIIIParameters:
     bleb_fillet_radius_mm: float = 0.4
 
 
-CASES: dict[str, type] = {"I": CaseIParameters, "II": CaseIIParameters, "III": CaseIIIParameters}
+#: The parameters of one of the bundled cases.
+CaseParameters = CaseIParameters | CaseIIParameters | CaseIIIParameters
 
-
-# ---------------------------------------------------------------------------
-# gmsh session
-# ---------------------------------------------------------------------------
-
-
-@contextlib.contextmanager
-def gmsh_model(name: str):
-    """A fresh gmsh model with quiet, single-threaded, deterministic options.
-
-    Initializes gmsh if needed (and finalizes it afterwards only then); the
-    model is removed on exit.
-    """
-    import gmsh
-
-    owner = not gmsh.isInitialized()
-    if owner:
-        gmsh.initialize(interruptible=False)
-    try:
-        gmsh.option.setNumber("General.Terminal", 0)
-        gmsh.option.setNumber("General.Verbosity", 1)
-        gmsh.option.setNumber("General.NumThreads", 1)
-        gmsh.option.setNumber("Mesh.MaxNumThreads1D", 1)
-        gmsh.option.setNumber("Mesh.MaxNumThreads2D", 1)
-        gmsh.option.setNumber("Mesh.RandomSeed", 1)
-        gmsh.option.setNumber("Mesh.MeshSizeFactor", 1.0)
-        gmsh.model.add(name)
-        yield gmsh
-    finally:
-        with contextlib.suppress(Exception):
-            gmsh.model.remove()
-        if owner:
-            gmsh.finalize()
-
-
-def _set_uniform_size(gmsh, h: float) -> None:
-    gmsh.option.setNumber("Mesh.MeshSizeMin", h)
-    gmsh.option.setNumber("Mesh.MeshSizeMax", h)
-    gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
-    gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
-    gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 1)
-    gmsh.option.setNumber("Mesh.Algorithm", 6)  # Frontal-Delaunay
-    gmsh.option.setNumber("Mesh.ElementOrder", 1)
-    gmsh.option.setNumber("Mesh.RandomFactor", 1e-9)
+CASES: dict[str, type[CaseParameters]] = {"I": CaseIParameters, "II": CaseIIParameters, "III": CaseIIIParameters}
 
 
 # ---------------------------------------------------------------------------
@@ -284,10 +247,8 @@ def _mesh_wall(
     h: float,
     name: str,
     source: dict,
-):
+) -> Anatomy:
     """Split solid ``vol`` by the neck plane, mesh its wall faces, return the Anatomy."""
-    from contour_fenicsx.anatomy import assemble_anatomy
-
     occ = gmsh.model.occ
     occ.synchronize()
     bb = np.array(gmsh.model.getBoundingBox(3, vol))
@@ -328,7 +289,7 @@ def _mesh_wall(
     keep_points = {abs(p) for _, p in gmsh.model.getBoundary([(1, c) for c in keep_curves], combined=False, oriented=False)}
     occ.remove([(0, t) for _, t in gmsh.model.getEntities(0) if t not in keep_points], recursive=False)
     occ.synchronize()
-    _set_uniform_size(gmsh, h)
+    set_uniform_size(gmsh, h)
     gmsh.model.mesh.generate(2)
 
     node_tags, coords, _ = gmsh.model.mesh.getNodes()
@@ -371,7 +332,7 @@ def _torus_vessel(occ, bend_radius: float, radius: float, angle_deg: float):
 _SIGNED = {"sac_tilt_deg", "bleb_azimuth_deg"}
 
 
-def check_parameters(case: str, p) -> None:
+def check_parameters(case: str, p: CaseParameters) -> None:
     """Refuse parameters that cannot build the case (InputError naming the parameter)."""
     if case not in CASES:
         raise InputError(f"unknown anatomy case {case!r}; choose one of {', '.join(CASES)}")
@@ -384,16 +345,17 @@ def check_parameters(case: str, p) -> None:
                     raise InputError(f"{k} must be a finite number, got {x!r}")
             else:
                 require_positive(k, x, unit="deg" if k.endswith("_deg") else "mm")
-    if case in ("I", "II") and not p.neck_diameter_mm < p.sac_diameter_mm:
+    # (p is an instance of CASES[case]: the case and the type agree)
+    if isinstance(p, (CaseIParameters, CaseIIParameters)) and not p.neck_diameter_mm < p.sac_diameter_mm:
         raise InputError("neck_diameter_mm must be smaller than sac_diameter_mm")
-    if case in ("I", "III"):
+    if isinstance(p, (CaseIParameters, CaseIIIParameters)):
         if not p.bend_radius_mm > p.vessel_diameter_mm:
             raise InputError("bend_radius_mm must exceed vessel_diameter_mm")
         if not p.bend_angle_deg < 300:
             raise InputError("bend_angle_deg must lie in (0, 300)")
         if not abs(p.sac_tilt_deg) < 60:
             raise InputError("sac_tilt_deg must lie in (-60, 60)")
-    if case == "II" and not p.daughter_diameter_mm <= p.parent_diameter_mm:
+    if isinstance(p, CaseIIParameters) and not p.daughter_diameter_mm <= p.parent_diameter_mm:
         raise InputError("daughter_diameter_mm must not exceed parent_diameter_mm")
 
 
@@ -434,8 +396,9 @@ def _build_case_ii(gmsh, p: CaseIIParameters, h: float, name: str, source: dict)
 
 
 def _ellipsoid_offset_for_chord(semi, rot, axis, apex, chord: float) -> float:
-    """Distance s along ``axis`` from ``apex`` of the ellipsoid centre so that the
-    line {apex + x e_x} cuts it in a chord of length ``chord``.
+    """Distance s along ``axis`` from ``apex`` of the ellipsoid centre for a chord of length ``chord``.
+
+    The chord is the cut of the ellipsoid by the line {apex + x e_x}.
     """
     ex = np.array([1.0, 0.0, 0.0])
 
@@ -493,10 +456,10 @@ def _build_case_iii(gmsh, p: CaseIIIParameters, h: float, name: str, source: dic
                       outlet_points=ends, h=h, name=name, source=source)
 
 
-_BUILDERS = {"I": _build_case_i, "II": _build_case_ii, "III": _build_case_iii}
+_BUILDERS: dict[str, Callable[..., Anatomy]] = {"I": _build_case_i, "II": _build_case_ii, "III": _build_case_iii}
 
 
-def build_case(case: str, *, edge_length_mm: float = DEFAULT_EDGE_LENGTH_MM, parameters=None):
+def build_case(case: str, *, edge_length_mm: float = DEFAULT_EDGE_LENGTH_MM, parameters=None) -> Anatomy:
     """Generate a bundled case with gmsh (no cache). See :func:`generate_case`."""
     p = parameters if parameters is not None else CASES.get(case, CaseIParameters)()
     check_parameters(case, p)
@@ -522,17 +485,39 @@ def generate_sphere_on_tube(
     tube_length_mm: float = 5.0,
     sphere_radius_mm: float = 3.0,
     edge_length_mm: float = 0.4,
-):
-    """Test geometry: a sphere on the end of a tube (see :func:`sphere_on_tube_reference`).
+    sidewall: bool = False,
+    neck_offset_mm: float | None = None,
+) -> Anatomy:
+    """The sphere-on-tube test geometry: a sphere on the end (default) or on the side of a tube.
 
-    The tube runs along +z from the origin (its open end, outlet 101) to
-    ``z = L``; the sphere's centre lies on the axis at ``L + sqrt(R^2 - a^2)``
-    so that it meets the tube exactly at ``z = L``: the neck is the circle of
-    radius ``a`` there (neck plane ``z = L``, normal +z), with a sharp edge.
+    End (``sidewall=False``, see :func:`sphere_on_tube_reference`): the tube
+    runs along +z from the origin (its open end, outlet 101) to ``z = L``;
+    the sphere's centre lies on the axis at ``L + sqrt(R^2 - a^2)`` so that
+    it meets the tube exactly at ``z = L``: the neck is the circle of radius
+    ``a`` there (neck plane ``z = L``, normal +z), with a sharp edge; meshed
+    like the bundled cases (uniform edge length).
+
+    Side (``sidewall=True``, a sidewall-aneurysm stand-in): the tube runs
+    along x from ``-L/2`` (outlet 101) to ``L/2`` (outlet 102), the sphere's
+    centre sits at height ``neck_offset_mm`` above the axis (default: so that
+    the neck is about 0.65 of the sac diameter wide), the rim is the sharp
+    intersection curve; meshed as the wall verification surfaces are (edge
+    lengths between ``h/2`` and ``h``).
+
+    Args:
+        tube_radius_mm: Tube radius ``a``.
+        tube_length_mm: Tube length ``L``.
+        sphere_radius_mm: Sphere radius ``R``.
+        edge_length_mm: Target edge length ``h``.
+        sidewall: Sphere on the side instead of the end.
+        neck_offset_mm: Height of the sphere's centre above the tube axis
+            (sidewall only).
     """
     a, L, R, h = tube_radius_mm, tube_length_mm, sphere_radius_mm, edge_length_mm
     for k, v in (("tube_radius_mm", a), ("tube_length_mm", L), ("sphere_radius_mm", R), ("edge_length_mm", h)):
         require_positive(k, v, unit="mm")
+    if sidewall:
+        return _sidewall_sphere_on_tube(a, L, R, h, neck_offset_mm)
     if not R > a:
         raise InputError("sphere_radius_mm must exceed tube_radius_mm")
     s = math.sqrt(R * R - a * a)
@@ -546,6 +531,50 @@ def generate_sphere_on_tube(
         vol = _fuse_and_fillet(gmsh, tube, sph, _sphere_fn((0, 0, L + s), R), 0.0, 0.0)
         return _mesh_wall(gmsh, vol, neck_point=np.array([0.0, 0.0, L]), neck_normal=np.array([0.0, 0.0, 1.0]),
                           outlet_points=[np.zeros(3)], h=h, name="sphere-on-tube", source=source)
+
+
+def _sidewall_sphere_on_tube(vessel_radius: float, vessel_length: float, sac_radius: float, h: float,
+                             neck_offset: float | None) -> Anatomy:
+    """The ``sidewall=True`` branch of :func:`generate_sphere_on_tube`."""
+    if neck_offset is None:
+        a = 0.65 * sac_radius
+        neck_offset = float(np.sqrt(sac_radius**2 - a**2) + np.sqrt(max(vessel_radius**2 - a**2, 0.0)))
+        neck_offset = max(neck_offset, vessel_radius + 0.3 * sac_radius)
+    offset = float(neck_offset)
+
+    def build(gmsh) -> tuple[dict[int, list[int]], dict[int, list[int]]]:
+        occ = gmsh.model.occ
+        cyl = occ.addCylinder(-vessel_length / 2, 0, 0, vessel_length, 0, 0, vessel_radius)
+        sph = occ.addSphere(0, 0, offset, sac_radius)
+        out, _ = occ.fuse([(3, cyl)], [(3, sph)])
+        occ.synchronize()
+        faces = gmsh.model.getBoundary(out, oriented=False)
+        sac, vessel, caps = [], [], []
+        for d, t in faces:
+            bb = gmsh.model.getBoundingBox(d, t)
+            if bb[3] - bb[0] < 1e-6 * vessel_length:
+                caps.append(t)
+            elif bb[5] > vessel_radius * (1 + 1e-6):
+                sac.append(t)
+            else:
+                vessel.append(t)
+        occ.remove([(2, t) for t in caps])
+        occ.remove(out)
+        occ.synchronize()
+        outlets: dict[int, list[int]] = {1: [], 2: []}
+        for d, t in gmsh.model.getEntities(1):
+            bb = gmsh.model.getBoundingBox(1, t)
+            if bb[3] - bb[0] < 1e-6 * vessel_length:
+                outlets[1 if bb[0] < 0 else 2].append(t)
+        return {tags.SAC: sac, tags.PARENT_VESSEL: vessel}, {tags.outlet_tag(1): outlets[1],
+                                                           tags.outlet_tag(2): outlets[2]}
+
+    pts, tri, cvals, _, _ = occ_surface_arrays(build, h=h)
+    source = {"generator": "sphere-on-tube", "sidewall": True, "tube_radius_mm": vessel_radius,
+              "tube_length_mm": vessel_length, "sphere_radius_mm": sac_radius, "neck_offset_mm": offset,
+              "edge_length_mm": h}
+    ends = [np.array([-vessel_length / 2, 0.0, 0.0]), np.array([vessel_length / 2, 0.0, 0.0])]
+    return assemble_anatomy(pts, tri, cvals, outlet_order=ends, name="sphere-on-tube-sidewall", source=source)
 
 
 def sphere_on_tube_reference(*, tube_radius_mm: float = 1.5, tube_length_mm: float = 5.0,
@@ -591,20 +620,15 @@ def cache_dir() -> Path:
 
 def _code_digest() -> str:
     """Digest of the code that determines a generated anatomy."""
-    from contour_fenicsx import anatomy as container
-    from contour_fenicsx.meshes import surface_checks
-
     hsh = hashlib.sha256()
-    for mod in (__file__, container.__file__, surface_checks.__file__):
+    for mod in (__file__, anatomy_data.__file__, geometry.__file__, gmsh_session.__file__, surface_checks.__file__):
         hsh.update(Path(mod).read_bytes())
     return hsh.hexdigest()
 
 
 def cache_key(case: str, parameters, edge_length_mm: float) -> str:
     """Key of a generated case: parameters, edge length, gmsh version, code digest."""
-    import gmsh
-
-    from contour_fenicsx.anatomy import FORMAT_VERSION
+    import gmsh  # lazy: gmsh loads its C++ library, only mesh generation needs it
 
     doc = {
         "case": case,
@@ -623,7 +647,7 @@ def generate_case(
     edge_length_mm: float | None = None,
     parameters=None,
     cache: bool = True,
-):
+) -> Anatomy:
     """A bundled anatomy (``"I"``, ``"II"`` or ``"III"``) as an :class:`~contour_fenicsx.anatomy.Anatomy`.
 
     Serial (call it on one rank; :func:`contour_fenicsx.anatomy.get_anatomy`
@@ -638,8 +662,6 @@ def generate_case(
             documented defaults).
         cache: Use the user cache.
     """
-    from contour_fenicsx.anatomy import load_anatomy, save_anatomy
-
     p = parameters if parameters is not None else CASES.get(case, CaseIParameters)()
     check_parameters(case, p)
     h = DEFAULT_EDGE_LENGTH_MM if edge_length_mm is None else edge_length_mm

@@ -33,22 +33,33 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from contour_fenicsx import tags
 from contour_fenicsx.errors import InputError, require_positive
-from contour_fenicsx.log import get_logger
-from contour_fenicsx.meshes.surface_checks import (
+from contour_fenicsx.geometry import (
     boundary_loops,
-    check_surface,
+    dihedral_angles_deg,
+    drop_unused_points,
     edge_topology,
-    edge_triangle_pairs,
-    orientation_components,
+    loop_vector_area,
+    merge_close_points,
+    nearest_point_distances,
+    orient_outward,
+    plane_basis,
     triangle_areas,
     triangle_components,
     triangle_quality,
+    winding_number,
 )
+from contour_fenicsx.io.surfaces import read_surface
+from contour_fenicsx.log import get_logger
+from contour_fenicsx.meshes.anatomy_data import Anatomy, assemble_anatomy
+from contour_fenicsx.meshes.gmsh_session import gmsh_model, set_uniform_size
+from contour_fenicsx.meshes.surface_checks import check_surface, check_units, check_vertex_manifold
 
 log = get_logger(__name__)
 
@@ -114,32 +125,6 @@ class ImportOptions:
 # ---------------------------------------------------------------------------
 
 
-def _merge_close_points(points: np.ndarray, triangles: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray, int]:
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
-
-    n = len(points)
-    pairs = cKDTree(points).query_pairs(r=tol, output_type="ndarray")
-    if len(pairs) == 0:
-        return points, triangles, 0
-    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    _, lab = connected_components(g, directed=False)
-    # representative: the first point of each cluster, numbering by first occurrence
-    _, first, inv = np.unique(lab, return_index=True, return_inverse=True)
-    order = np.argsort(first)
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    new_index = rank[inv]
-    new_points = points[first[order]]
-    return new_points, new_index[triangles], n - len(new_points)
-
-
-def _drop_unused_points(points: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    used = np.unique(triangles)
-    return points[used], np.searchsorted(used, triangles)
-
-
 def clean_surface(points: np.ndarray, triangles: np.ndarray, *, what: str = "surface") -> tuple[np.ndarray, np.ndarray, dict]:
     """Merge duplicate points, drop repeated/duplicated/zero-area triangles.
 
@@ -158,7 +143,7 @@ def clean_surface(points: np.ndarray, triangles: np.ndarray, *, what: str = "sur
     if diag == 0.0:
         raise InputError(f"{what}: all points coincide")
     report = {"input_points": int(len(p)), "input_triangles": int(len(t))}
-    p, t, merged = _merge_close_points(p, t, 1e-6 * diag)
+    p, t, merged = merge_close_points(p, t, 1e-6 * diag)
     report["merged_points"] = merged
     collapsed = 0
     for _ in range(20):
@@ -192,19 +177,9 @@ def clean_surface(points: np.ndarray, triangles: np.ndarray, *, what: str = "sur
     _, keep = np.unique(key, axis=0, return_index=True)
     report["duplicate_triangles"] = int(len(t) - len(keep))
     t = t[np.sort(keep)]
-    p, t = _drop_unused_points(p, t)
+    p, t = drop_unused_points(p, t)
     report["removed_triangles"] = int(report["input_triangles"] - len(t))
     return p, t, report
-
-
-def _dihedral_deg(points: np.ndarray, triangles: np.ndarray, topo):
-    """Angle (degrees) between the normals of the two triangles of each interior edge, with those triangles."""
-    p, t = points, triangles
-    nt = np.cross(p[t[:, 1]] - p[t[:, 0]], p[t[:, 2]] - p[t[:, 0]])
-    nt /= np.linalg.norm(nt, axis=1)[:, None]
-    inner, t0, t1 = edge_triangle_pairs(topo)
-    ang = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", nt[t0], nt[t1]), -1.0, 1.0)))
-    return inner, ang, t0, t1
 
 
 def trim_folded_ends(points: np.ndarray, triangles: np.ndarray, *, angle_deg: float) -> tuple[np.ndarray, int]:
@@ -222,7 +197,7 @@ def trim_folded_ends(points: np.ndarray, triangles: np.ndarray, *, angle_deg: fl
         bnd_edge = topo.face_count == 1
         on_bnd = np.zeros(len(points), dtype=bool)
         on_bnd[topo.edges[bnd_edge].ravel()] = True
-        inner, ang, t0, t1 = _dihedral_deg(points, t, topo)
+        inner, ang, t0, t1 = dihedral_angles_deg(points, t, topo)
         sharp = (ang > angle_deg) & on_bnd[topo.edges[inner, 0]] & on_bnd[topo.edges[inner, 1]]
         if not np.any(sharp):
             break
@@ -235,67 +210,6 @@ def trim_folded_ends(points: np.ndarray, triangles: np.ndarray, *, angle_deg: fl
         t = t[keep]
         removed += len(drop)
     return t, removed
-
-
-def check_vertex_manifold(points: np.ndarray, triangles: np.ndarray, *, what: str = "surface") -> None:
-    """Refuse vertices where two sheets touch (their triangles form more than one fan)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    t = np.asarray(triangles, dtype=np.int64)
-    m = len(t)
-    topo = edge_topology(t)
-    inner, t0, t1 = edge_triangle_pairs(topo)
-    rows, cols = [], []
-    for k in (0, 1):  # both ends of each interior edge join the two triangles' corners there
-        v = topo.edges[inner, k]
-        c0 = 3 * t0 + np.argmax(t[t0] == v[:, None], axis=1)
-        c1 = 3 * t1 + np.argmax(t[t1] == v[:, None], axis=1)
-        rows.append(c0)
-        cols.append(c1)
-    rows, cols = np.concatenate(rows), np.concatenate(cols)
-    g = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * m, 3 * m))
-    _, lab = connected_components(g, directed=False)
-    corner_vertex = t.reshape(-1)
-    fans = np.unique(np.c_[corner_vertex, lab], axis=0)[:, 0]
-    count = np.bincount(fans, minlength=len(points))
-    bad = np.flatnonzero(count > 1)
-    if len(bad):
-        raise InputError(
-            f"{what}: {len(bad)} non-manifold vertex(es) where separate sheets of the surface touch, first at "
-            f"{np.round(points[bad[0]], 4).tolist()}; repair the segmentation so that the wall is one manifold surface"
-        )
-
-
-#: Smallest extent (largest bounding-box side), in mm, of a surface taken as mm: the smallest Contour device
-#: is 5 mm across, so a whole lumen surface (sac and vessels) smaller than this cannot hold one.
-MIN_EXTENT_MM = 4.0
-
-
-def check_units(points: np.ndarray, *, what: str = "surface") -> None:
-    """Refuse a surface whose size says it is not in mm.
-
-    Less than 0.2 units across: metres (an aneurysm with its vessels is
-    10-80 mm). From 0.2 to :data:`MIN_EXTENT_MM`: centimetres, since in mm
-    it would be smaller than the smallest device. More than 1000 units:
-    micrometres. A surface in centimetres that is 4-8 units across passes
-    this check; the deployment's size check then warns that the device is
-    far too large for the sac.
-    """
-    extent = float(np.max(np.ptp(points, axis=0)))
-    if extent < 0.2:
-        raise InputError(
-            f"{what} is only {extent:.3g} units across: that looks like metres, not mm; scale by 1000 (--scale 1000)"
-        )
-    if extent < MIN_EXTENT_MM:
-        raise InputError(
-            f"{what} is only {extent:.3g} units across: as mm it could not hold the smallest (5 mm) device, so it "
-            f"looks like centimetres, not mm; scale by 10 (--scale 10)"
-        )
-    if extent > 1000.0:
-        raise InputError(
-            f"{what} is {extent:.3g} units across: that looks like micrometres, not mm; scale by 0.001 (--scale 0.001)"
-        )
 
 
 def prepare_surface(
@@ -324,25 +238,15 @@ def prepare_surface(
         log.warning("%s: dropped %d small disconnected piece(s) (%.3g mm^2 in all)", what, len(others),
                     float(comp_area[others].sum()))
         t = t[comp == main]
-        p, t = _drop_unused_points(p, t)
+        p, t = drop_unused_points(p, t)
     report["dropped_pieces"] = len(others)
     check_surface(p, t, what=what, require_consistent_orientation=False)
     t, folded = trim_folded_ends(p, t, angle_deg=options.feature_angle_deg)
     report["trimmed_folded_triangles"] = folded
     if folded:
-        p, t = _drop_unused_points(p, t)
+        p, t = drop_unused_points(p, t)
     check_vertex_manifold(p, t, what=what)
-    flip, consistent = orientation_components(t)
-    if not consistent:
-        raise InputError(f"{what}: the surface is not orientable (a Moebius-like fold); it cannot be a vessel wall")
-    t = t.copy()
-    t[flip] = t[flip][:, ::-1]
-    report["flipped_triangles"] = int(min(flip.sum(), len(t) - flip.sum()))
-    from contour_fenicsx.anatomy import enclosed_volume
-
-    loops = boundary_loops(t)
-    if enclosed_volume(p, t, loops) < 0:
-        t = t[:, ::-1].copy()
+    t, report["flipped_triangles"] = orient_outward(p, t, what=what)
     return p, t, report
 
 
@@ -364,8 +268,6 @@ def classify_boundary_loops(
         InputError: a loop that is a hole in the wall (see
             :class:`ImportOptions`), or no open end at all.
     """
-    from contour_fenicsx.anatomy import loop_vector_area
-
     p, t = points, triangles
     loops = boundary_loops(t)
     if not loops:
@@ -385,7 +287,7 @@ def classify_boundary_loops(
         area = float(np.linalg.norm(va))
         d = 2.0 * math.sqrt(area / math.pi)
         n = -va / area if area > 0 else np.zeros(3)
-        adj = [key[tuple(sorted((int(a), int(b))))] for a, b in zip(loop, np.roll(loop, -1))]
+        adj = [key[_key(int(a), int(b))] for a, b in zip(loop, np.roll(loop, -1))]
         align = float(np.mean(np.abs(nt[adj] @ n))) if area > 0 else 1.0
         c = p[loop].mean(axis=0)
         where = f"at {np.round(c, 3).tolist()}"
@@ -410,21 +312,6 @@ def classify_boundary_loops(
 # ---------------------------------------------------------------------------
 
 
-def _plane_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(n, a)
-    e1 /= np.linalg.norm(e1)
-    return e1, np.cross(n, e1)
-
-
-def _winding(poly2: np.ndarray, q: np.ndarray) -> float:
-    d = poly2 - q
-    ang = np.arctan2(d[:, 1], d[:, 0])
-    dif = np.diff(np.r_[ang, ang[:1]])
-    dif = (dif + np.pi) % (2 * np.pi) - np.pi
-    return float(dif.sum() / (2 * np.pi))
-
-
 def _rim_level_set(rim: np.ndarray):
     """(f, centre, normal) for rim points: f(x) = height above the fit plane minus the rim's height at x's angle."""
     r = np.asarray(rim, dtype=float)
@@ -434,13 +321,13 @@ def _rim_level_set(rim: np.ndarray):
         raise InputError("rim points contain NaN or infinite coordinates")
     c = r.mean(axis=0)
     n = np.linalg.svd(r - c, full_matrices=False)[2][-1]
-    e1, e2 = _plane_basis(n)
+    e1, e2 = plane_basis(n)
     th = np.arctan2((r - c) @ e2, (r - c) @ e1)
     order = np.argsort(th)
     th_s = th[order]
     # the rim must be star-shaped around its centre: once around, angles monotone along the given order
     dth = (np.diff(np.r_[th, th[:1]]) + np.pi) % (2 * np.pi) - np.pi
-    once = round(abs(_winding(np.c_[(r - c) @ e1, (r - c) @ e2], np.zeros(2)))) == 1
+    once = round(abs(winding_number(np.c_[(r - c) @ e1, (r - c) @ e2], np.zeros(2)))) == 1
     if not once or not (np.all(dth > 0) or np.all(dth < 0)):
         raise InputError(
             "the rim points do not run once around their centre in one direction (seen along their best-fit "
@@ -595,7 +482,7 @@ def cut_neck(
         desc = f"the neck plane through {np.round(c, 3).tolist()} with normal {np.round(n, 3).tolist()}"
     elif isinstance(neck, RimPoints):
         fun, c, n = _rim_level_set(neck.points)
-        tree_d = _nearest_distance(p, np.asarray(neck.points, float))
+        tree_d = nearest_point_distances(p, np.asarray(neck.points, float))
         mean_edge = float(np.mean(np.linalg.norm(p[t[:, 1]] - p[t[:, 0]], axis=1)))
         far = np.flatnonzero(tree_d > max(1.0, 3 * mean_edge))
         if len(far):
@@ -616,7 +503,7 @@ def cut_neck(
         p[near] += shift[:, None] * n
         f = fun(p)
     topo, loops = _cut_candidates(p, t, f)
-    e1, e2 = _plane_basis(n)
+    e1, e2 = plane_basis(n)
     cand = []
     for le, lt in loops:
         ed = topo.edges[le]
@@ -624,7 +511,7 @@ def cut_neck(
         s = fa / (fa - fb)
         xy = p[ed[:, 0]] + s[:, None] * (p[ed[:, 1]] - p[ed[:, 0]]) - c
         poly = np.c_[xy @ e1, xy @ e2]
-        if abs(_winding(poly, np.zeros(2))) > 0.5:
+        if abs(winding_number(poly, np.zeros(2))) > 0.5:
             area = abs(0.5 * np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1]))
             cand.append((area, le, lt))
     if not cand:
@@ -661,12 +548,6 @@ def cut_neck(
     )
 
 
-def _nearest_distance(points: np.ndarray, queries: np.ndarray) -> np.ndarray:
-    from scipy.spatial import cKDTree
-
-    return cKDTree(points).query(queries)[0]
-
-
 # ---------------------------------------------------------------------------
 # remeshing
 # ---------------------------------------------------------------------------
@@ -687,10 +568,6 @@ def remesh(
     outlets) a discrete curve that the new mesh keeps as a chain of edges.
     Returns the new points, triangles and per-triangle labels.
     """
-    from scipy.spatial import cKDTree
-
-    from contour_fenicsx.meshes.anatomy import _set_uniform_size, gmsh_model
-
     p, t, lab = np.asarray(points, float), np.asarray(triangles, np.int64), np.asarray(labels)
     values = sorted(set(lab.tolist()))
     with gmsh_model("surface-import") as gmsh:
@@ -704,7 +581,7 @@ def remesh(
             gmsh.model.mesh.addElementsByType(k, 1, [], (np.c_[loop, np.roll(loop, -1)] + 1).ravel())
         gmsh.model.mesh.classifySurfaces(math.radians(feature_angle_deg), True, True, math.pi)
         gmsh.model.mesh.createGeometry()
-        _set_uniform_size(gmsh, edge_length_mm)
+        set_uniform_size(gmsh, edge_length_mm)
         gmsh.option.setNumber("Mesh.Algorithm", 1)  # MeshAdapt: best edge lengths and quality here
         try:
             gmsh.model.mesh.generate(2)
@@ -721,7 +598,7 @@ def remesh(
             tris.append(tt)
             surf.append(np.full(len(tt), s))
     tri = np.concatenate(tris)
-    surf = np.concatenate(surf)
+    surf_of = np.concatenate(surf)
     used = np.unique(tri)
     order = np.argsort(nt)
     new_p = xyz[order[np.searchsorted(nt[order], used)]]
@@ -730,8 +607,8 @@ def remesh(
     _, idx = cKDTree(p[t].mean(axis=1)).query(new_p[tri].mean(axis=1))
     old = lab[idx]
     new_lab = np.empty(len(tri), dtype=lab.dtype)
-    for s in np.unique(surf):
-        m = surf == s
+    for s in np.unique(surf_of):
+        m = surf_of == s
         vals, counts = np.unique(old[m], return_counts=True)
         new_lab[m] = vals[np.argmax(counts)]
         if counts.max() < 0.98 * m.sum():
@@ -750,7 +627,7 @@ def import_surface(
     neck: NeckPlane | RimPoints | None = None,
     options: ImportOptions = ImportOptions(),
     name: str | None = None,
-):
+) -> Anatomy:
     """Import a segmented lumen surface as a tagged, remeshed :class:`~contour_fenicsx.anatomy.Anatomy`.
 
     Serial (gmsh runs here; under MPI call it on rank 0 and broadcast, as
@@ -767,16 +644,13 @@ def import_surface(
     Raises:
         InputError: for each bad input named in the module docstring.
     """
-    from contour_fenicsx.anatomy import assemble_anatomy
-    from contour_fenicsx.io.surfaces import read_surface
-
     h = float(options.edge_length_mm)
     require_positive("edge_length_mm", h, unit="mm")
     require_positive("scale", options.scale)
     if isinstance(source, (str, Path)):
         what = Path(source).name
         raw_p, raw_t = read_surface(source)
-        src = {"file": str(Path(source).resolve())}
+        src: dict[str, Any] = {"file": str(Path(source).resolve())}
     else:
         what = name or "surface"
         raw_p, raw_t = (np.asarray(x) for x in source)

@@ -9,16 +9,11 @@ import numpy as np
 import pytest
 
 from contour_fenicsx import tags
-from contour_fenicsx.anatomy import (
-    interface_loops,
-    load_anatomy,
-    loop_length,
-    save_anatomy,
-    validate_anatomy,
-)
+from contour_fenicsx.anatomy import load_anatomy, save_anatomy, validate_anatomy
 from contour_fenicsx.errors import InputError
+from contour_fenicsx.geometry import edge_topology, interface_loops, loop_length, triangle_quality
 from contour_fenicsx.meshes import anatomy as gen
-from contour_fenicsx.meshes.surface_checks import check_surface, edge_topology, triangle_quality
+from contour_fenicsx.meshes.surface_checks import check_surface
 
 A, L, R = 1.5, 5.0, 3.0  # sphere-on-tube: tube radius, tube length, sphere radius (mm)
 

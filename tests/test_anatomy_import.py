@@ -10,17 +10,11 @@ import pytest
 
 from contour_fenicsx import tags
 from contour_fenicsx.errors import InputError
+from contour_fenicsx.geometry import triangle_areas
 from contour_fenicsx.io.surfaces import read_surface, write_surface
 from contour_fenicsx.meshes import anatomy as gen
-from contour_fenicsx.meshes.surface_checks import triangle_areas
-from contour_fenicsx.meshes.surface_import import (
-    ImportOptions,
-    NeckPlane,
-    RimPoints,
-    check_vertex_manifold,
-    clean_surface,
-    import_surface,
-)
+from contour_fenicsx.meshes.surface_checks import check_vertex_manifold
+from contour_fenicsx.meshes.surface_import import ImportOptions, NeckPlane, RimPoints, clean_surface, import_surface
 
 H = 0.5
 

@@ -6,12 +6,8 @@ import numpy as np
 import pytest
 
 from contour_fenicsx.errors import InputError
-from contour_fenicsx.meshes.surface_checks import (
-    boundary_loops,
-    check_surface,
-    orientation_components,
-    triangle_quality,
-)
+from contour_fenicsx.geometry import boundary_loops, orientation_components, ray_crossings, triangle_quality
+from contour_fenicsx.meshes.surface_checks import check_surface
 
 
 def _octahedron():
@@ -73,8 +69,6 @@ def test_degenerate_triangle_is_reported():
 
 
 def test_ray_crossings_of_a_closed_surface():
-    from contour_fenicsx.meshes.surface_checks import ray_crossings
-
     # an octahedron with vertices at distance 1: a ray from the centre crosses it once, at the face's
     # distance along that direction; from outside, a ray through it crosses twice
     pts = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)

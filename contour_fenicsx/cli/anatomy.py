@@ -11,14 +11,22 @@ from __future__ import annotations
 import argparse
 import re
 
+from contour_fenicsx import tags
+from contour_fenicsx.anatomy import on_rank0, save_anatomy, wall_mesh
+from contour_fenicsx.cli import add_out_option, common_options
+from contour_fenicsx.errors import InputError, require_positive
+from contour_fenicsx.io.surfaces import read_points, render_anatomy
+from contour_fenicsx.log import get_logger
+from contour_fenicsx.meshes.anatomy import generate_case
+from contour_fenicsx.meshes.anatomy_data import Anatomy
+from contour_fenicsx.meshes.surface_import import ImportOptions, NeckPlane, RimPoints, import_surface
+
 # argparse takes "-1e-07" for an option; coordinates and normals may be written so
 _NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``anatomy``."""
-    from contour_fenicsx.cli import add_out_option, common_options
-
     p = subparsers.add_parser(
         "anatomy",
         help="build a bundled aneurysm case or import a segmented lumen surface (tags, outlets, neck)",
@@ -48,12 +56,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def _neck_from_args(args):
+def _neck_from_args(args) -> NeckPlane | RimPoints | None:
     """The neck spec of an import, or an InputError naming the options to fix."""
-    from contour_fenicsx.errors import InputError
-    from contour_fenicsx.io.surfaces import read_points
-    from contour_fenicsx.meshes.surface_import import NeckPlane, RimPoints
-
     plane = args.neck_point is not None or args.neck_normal is not None
     given = sum([plane, args.rim_points is not None, bool(args.no_neck)])
     if args.case is not None:
@@ -77,30 +81,21 @@ def _neck_from_args(args):
 
 def run(args: argparse.Namespace, *, out, comm) -> dict:
     """Build or import the anatomy (gmsh on rank 0), check it as a dolfinx mesh, write the folder."""
-    from contour_fenicsx import tags
-    from contour_fenicsx.anatomy import _on_rank0, save_anatomy, wall_mesh
-    from contour_fenicsx.errors import InputError, require_positive
-    from contour_fenicsx.log import get_logger
-
     log = get_logger("anatomy")
     if args.edge_length is not None:
         require_positive("--edge-length", args.edge_length, unit="mm")
     require_positive("--scale", args.scale)
     neck = _neck_from_args(args)  # every rank: cheap, and errors before any work
 
-    def build():
+    def build() -> Anatomy:
         if args.case is not None:
-            from contour_fenicsx.meshes.anatomy import generate_case
-
             return generate_case(args.case, edge_length_mm=args.edge_length, cache=not args.no_cache)
-        from contour_fenicsx.meshes.surface_import import ImportOptions, import_surface
-
         opts = ImportOptions(scale=args.scale) if args.edge_length is None else ImportOptions(
             edge_length_mm=args.edge_length, scale=args.scale
         )
         return import_surface(args.surface, neck=neck, options=opts)
 
-    anatomy = _on_rank0(comm, build)
+    anatomy = on_rank0(comm, build)
     summary = anatomy.summary()
 
     # the deployment builds exactly this mesh: check that the tags survive distribution
@@ -126,8 +121,6 @@ def run(args: argparse.Namespace, *, out, comm) -> dict:
         if comm.rank == 0:
             files = [p.name for p in save_anatomy(anatomy, folder)]
             if not args.no_png:
-                from contour_fenicsx.io.surfaces import render_anatomy
-
                 render_anatomy(anatomy, folder / "anatomy.png")
                 files.append("anatomy.png")
         summary["files"] = comm.bcast(files, root=0)

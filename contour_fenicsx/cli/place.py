@@ -12,11 +12,18 @@ from __future__ import annotations
 
 import argparse
 
+import numpy as np
+
+from contour_fenicsx.anatomy import get_anatomy
+from contour_fenicsx.cli import add_out_option, common_options
+from contour_fenicsx.io.braid_output import _offscreen_pyvista, tube_surfaces
+from contour_fenicsx.log import get_logger
+from contour_fenicsx.meshes.braid import BraidParameters, braid_geometry
+from contour_fenicsx.placement import FastPlacementParameters, fast_placement, placement_report
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``place``."""
-    from contour_fenicsx.cli import add_out_option, common_options
-
     p = subparsers.add_parser(
         "place",
         help="fast geometric placement of the device in the sac (the paper's comparator; no mechanics)",
@@ -36,11 +43,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace, *, out, comm) -> dict:
     """Place, measure, write."""
-    from contour_fenicsx.anatomy import get_anatomy
-    from contour_fenicsx.log import get_logger
-    from contour_fenicsx.meshes.braid import BraidParameters, braid_geometry
-    from contour_fenicsx.placement import FastPlacementParameters, fast_placement, placement_report
-
     log = get_logger("place")
     anatomy = get_anatomy(args.anatomy or args.case or "I", comm=comm)
     params = BraidParameters(wires_per_layer=args.wires_per_layer)
@@ -51,8 +53,6 @@ def run(args: argparse.Namespace, *, out, comm) -> dict:
         pl = fast_placement(ref, anatomy, params=FastPlacementParameters(fill=args.fill))
         report = placement_report(pl, ref, anatomy)
         result = {"anatomy": anatomy.name, "n_wires": params.n_wires, **pl.info, **report}
-        from contour_fenicsx.io.braid_output import tube_surfaces
-
         tubes = tube_surfaces(pl.geometry)
         tubes.save(str(out.file("placed_device.vtp")))
         if not args.no_png:
@@ -62,10 +62,6 @@ def run(args: argparse.Namespace, *, out, comm) -> dict:
 
 
 def _render(geometry, anatomy, tubes, path, result) -> None:
-    import numpy as np
-
-    from contour_fenicsx.io.braid_output import _offscreen_pyvista
-
     pv = _offscreen_pyvista()
     faces = np.c_[np.full(len(anatomy.triangles), 3), anatomy.triangles].ravel()
     wall = pv.PolyData(np.asarray(anatomy.points, dtype=float), faces)

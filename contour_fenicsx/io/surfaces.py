@@ -1,5 +1,4 @@
-"""Surface files: read STL, VTP, PLY, OBJ (and legacy VTK) lumen surfaces; write them;
-render an anatomy to PNG.
+"""Surface files: read and write STL, VTP, PLY, OBJ (and legacy VTK) lumen surfaces; render an anatomy to PNG.
 
 Reading goes through pyvista/VTK. Polygons with more than three corners are
 split into triangles; lines and vertices in the file are ignored. Files that
@@ -12,12 +11,16 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
+import tempfile
 import warnings
 from pathlib import Path
 
 import numpy as np
 
+from contour_fenicsx import tags
 from contour_fenicsx.errors import InputError
+from contour_fenicsx.geometry import loop_length
 
 #: File name endings the readers accept.
 SURFACE_SUFFIXES = (".stl", ".vtp", ".ply", ".obj", ".vtk")
@@ -26,7 +29,7 @@ SURFACE_SUFFIXES = (".stl", ".vtp", ".ply", ".obj", ".vtk")
 @contextlib.contextmanager
 def _quiet_vtk():
     """Silence VTK's own error printing; failures are detected from the result."""
-    import pyvista as pv
+    import pyvista as pv  # lazy: pyvista loads VTK, only reading, writing and pictures need it
 
     root = logging.getLogger()
     old_level = root.level
@@ -73,7 +76,7 @@ def read_surface(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         InputError: the file is missing, empty, of an unknown type,
             unreadable, or holds no polygons.
     """
-    import pyvista as pv
+    import pyvista as pv  # lazy: pyvista loads VTK, only reading, writing and pictures need it
 
     path = Path(path)
     if not path.exists():
@@ -105,8 +108,10 @@ def read_surface(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def read_points(path: str | Path) -> np.ndarray:
-    """Points (n, 3) from a ``.npy`` file or a text file (``x y z`` per line,
-    separated by spaces or commas; lines starting with ``#`` are skipped).
+    """Points (n, 3) from a ``.npy`` file or a text file.
+
+    A text file holds ``x y z`` per line, separated by spaces or commas;
+    lines starting with ``#`` are skipped.
     """
     path = Path(path)
     if not path.is_file():
@@ -130,7 +135,7 @@ def read_points(path: str | Path) -> np.ndarray:
 
 
 def _polydata(points: np.ndarray, triangles: np.ndarray):
-    import pyvista as pv
+    import pyvista as pv  # lazy: pyvista loads VTK, only reading, writing and pictures need it
 
     t = np.asarray(triangles, dtype=np.int64)
     faces = np.hstack([np.full((len(t), 1), 3, dtype=np.int64), t]).ravel()
@@ -149,9 +154,6 @@ def write_surface(
     ``cell_data`` arrays (one value per triangle) are kept in VTP/VTK files.
     The file is written next to its final name and renamed into place.
     """
-    import os
-    import tempfile
-
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in SURFACE_SUFFIXES:
@@ -177,7 +179,7 @@ def write_surface(
 
 def read_vtp_with_cell_data(path: str | Path, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Points, triangles and the cell array ``name`` of a VTP written by :func:`write_surface`."""
-    import pyvista as pv
+    import pyvista as pv  # lazy: pyvista loads VTK, only reading, writing and pictures need it
 
     path = Path(path)
     if not path.is_file():
@@ -198,16 +200,14 @@ def read_vtp_with_cell_data(path: str | Path, name: str) -> tuple[np.ndarray, np
 
 
 def render_anatomy(anatomy, path: str | Path, *, window_size: tuple[int, int] = (1600, 800)) -> Path:
-    """PNG of an anatomy: sac (pink) and vessel (beige), the neck rim (red), each
-    outlet in its own colour with its tag and diameter, the neck normal and the dome.
+    """PNG of an anatomy: sac, vessel, neck rim, outlets, neck normal and dome.
 
-    Left: side view with the neck plane edge-on. Right: oblique view from
+    Sac pink, vessel beige, the neck rim red, each outlet in its own colour
+    with its tag and diameter. Left: side view with the neck plane edge-on. Right: oblique view from
     above the neck with a see-through sac, so that the rim and the neck
     normal (black arrow) show. Off-screen (no display needed).
     """
-    import pyvista as pv
-
-    from contour_fenicsx import tags
+    import pyvista as pv  # lazy: pyvista loads VTK, only reading, writing and pictures need it
 
     path = Path(path)
     a = anatomy
@@ -255,7 +255,7 @@ def render_anatomy(anatomy, path: str | Path, *, window_size: tuple[int, int] = 
                     height = float(np.dot(a.neck.dome_point - center, n))
                     pl.add_mesh(pv.Arrow(center, n, scale=0.6 * height, tip_length=0.2, tip_radius=0.06,
                                          shaft_radius=0.02), color="black")
-                L = float(np.linalg.norm(np.roll(rim, -1, axis=0) - rim, axis=1).sum())
+                L = loop_length(rim)
                 if col == 0:
                     pl.add_text(f"neck rim L = {L:.2f} mm (d_eq {L / np.pi:.2f} mm)", position="lower_left",
                                 font_size=11, color="red")

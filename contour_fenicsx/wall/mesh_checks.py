@@ -59,6 +59,7 @@ def check_wall_mesh(mesh: dolfinx.mesh.Mesh, *, what: str = "wall mesh") -> None
     data = gather_surface(mesh)
     message = None
     if comm.rank == 0:
+        assert data is not None  # gathered on rank 0
         points, tris = data
         try:
             check_surface(points, tris, what=what)

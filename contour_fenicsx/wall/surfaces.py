@@ -1,19 +1,22 @@
 """Wall meshes from triangle arrays, and the simple surfaces of the verification cases.
 
-:func:`surface_mesh` turns (points, triangles, tags) held on rank 0 into a
-distributed dolfinx mesh ready for the shell: cells consistently oriented
-(optionally outward), ``GhostMode.shared_facet`` (needed by the bending
-terms on interior edges), cell tags and boundary-edge tags.
+:func:`surface_mesh` is the one builder of a dolfinx surface mesh: it turns
+(points, triangles, tags) held on one rank into a distributed mesh ready for
+the shell: cells consistently oriented and outward
+(:func:`contour_fenicsx.geometry.orient_outward`), ``GhostMode.shared_facet``
+(needed by the bending terms on interior edges), cell tags and boundary-edge
+tags. :func:`contour_fenicsx.anatomy.wall_mesh` uses it for anatomies.
 
-The generators (flat disc, sheet, sphere, tube, sphere on a tube) use gmsh
-and are deterministic for a given edge length. The sphere-on-tube is a
-stand-in of a sidewall aneurysm for benchmarks; the anatomies themselves come
-from :mod:`contour_fenicsx.meshes`.
+The generators (flat disc, sheet, sphere, tube, sphere on a tube) are
+deterministic for a given edge length (the disc and the sphere-on-tube are
+meshed with gmsh). The sphere-on-tube is a stand-in of a sidewall aneurysm
+for benchmarks, built by :func:`contour_fenicsx.meshes.anatomy.generate_sphere_on_tube`;
+the anatomies themselves come from :mod:`contour_fenicsx.meshes`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import basix.ufl
 import dolfinx
@@ -22,43 +25,20 @@ import ufl
 from mpi4py import MPI
 
 from contour_fenicsx.errors import InputError
-from contour_fenicsx.meshes.surface_checks import check_surface, orientation_components
+from contour_fenicsx.geometry import orient_outward
+from contour_fenicsx.meshes.anatomy import generate_sphere_on_tube
+from contour_fenicsx.meshes.gmsh_session import occ_surface_arrays
+from contour_fenicsx.meshes.surface_checks import check_surface
 from contour_fenicsx.tags import PARENT_VESSEL, SAC, outlet_tag
+from contour_fenicsx.wall.mesh_checks import vertex_geometry_nodes
 
 
-@dataclass
-class SurfaceMesh:
-    """A wall mesh and its tags."""
+class SurfaceMesh(NamedTuple):
+    """A distributed wall mesh and its tags (unpacks as ``mesh, cell_tags, facet_tags``)."""
 
     mesh: dolfinx.mesh.Mesh
     cell_tags: dolfinx.mesh.MeshTags
     facet_tags: dolfinx.mesh.MeshTags
-
-
-def orient_triangles(points: np.ndarray, triangles: np.ndarray, *, normal_hint=None) -> np.ndarray:
-    """Consistently oriented copy of ``triangles``, normals outward (or along ``normal_hint``).
-
-    Outward means: the area-weighted sum of ``(x - centroid) . n`` is positive
-    (for closed surfaces, a positive enclosed volume; it also holds for the
-    tubes of vessel trees with open ends).
-    """
-    tri = np.array(triangles, dtype=np.int64)
-    flip, consistent = orientation_components(tri)
-    if not consistent:
-        raise InputError("surface is not orientable; it cannot be a vessel wall")
-    tri[flip] = tri[flip][:, ::-1]
-    p = np.asarray(points, dtype=float)
-    n2 = np.cross(p[tri[:, 1]] - p[tri[:, 0]], p[tri[:, 2]] - p[tri[:, 0]])
-    if normal_hint is not None:
-        s = float(np.sum(n2 @ np.asarray(normal_hint, dtype=float)))
-    else:
-        cen = p[tri].mean(axis=1)
-        area = 0.5 * np.linalg.norm(n2, axis=1)
-        c = (area[:, None] * cen).sum(axis=0) / area.sum()
-        s = float(np.sum(np.einsum("ij,ij->i", cen - c, n2)))
-    if s < 0:
-        tri = tri[:, ::-1].copy()
-    return tri
 
 
 def surface_mesh(
@@ -70,24 +50,45 @@ def surface_mesh(
     edges: np.ndarray | None = None,
     edge_values: np.ndarray | None = None,
     orient: bool = True,
-    normal_hint=None,
+    normal_hint: np.ndarray | tuple[float, float, float] | None = None,
+    check: bool = True,
+    rank: int = 0,
+    ghost_mode: str = "shared_facet",
 ) -> SurfaceMesh:
-    """A distributed triangle mesh in 3D with shared-facet ghosts and tags.
+    """A distributed triangle mesh in 3D with facet ghosts and tags.
+
+    Collective on ``comm``. Cells keep the vertex order given (after
+    ``orient``); the input vertex and triangle numbers are
+    ``mesh.geometry.input_global_indices`` and
+    ``mesh.topology.original_cell_index``.
 
     Args:
         comm: Communicator.
-        points, triangles: The surface (read on rank 0; ignored elsewhere).
+        points: (n, 3) vertex coordinates (read on ``rank``; ignored elsewhere).
+        triangles: (m, 3) vertex indices (read on ``rank``).
         cell_values: One tag per triangle (default :data:`SAC`).
-        edges, edge_values: Tagged boundary edges (vertex pairs) and values.
-        orient: Make the triangles consistently oriented (outward, or along
-            ``normal_hint``) before building the mesh.
+        edges: Tagged boundary edges (k, 2) as vertex pairs.
+        edge_values: Their tags (k,).
+        orient: Make the triangles consistently oriented and outward (or
+            along ``normal_hint``, for open sheets) before building the mesh.
+        normal_hint: See :func:`contour_fenicsx.geometry.orient_outward`.
+        check: Refuse a surface that cannot carry the shell
+            (:func:`~contour_fenicsx.meshes.surface_checks.check_surface`);
+            skip only for surfaces checked before (anatomies).
+        rank: The rank that holds the arrays.
+        ghost_mode: ``"shared_facet"`` (default; the bending terms on interior
+            edges need it in parallel) or ``"none"``.
     """
-    if comm.rank == 0:
+    modes = {"shared_facet": dolfinx.mesh.GhostMode.shared_facet, "none": dolfinx.mesh.GhostMode.none}
+    if ghost_mode not in modes:
+        raise InputError(f"ghost_mode must be one of {sorted(modes)}, got {ghost_mode!r}")
+    if comm.rank == rank:
         pts = np.asarray(points, dtype=np.float64)
         tri = np.asarray(triangles, dtype=np.int64)
         if orient:
-            tri = orient_triangles(pts, tri, normal_hint=normal_hint)
-        check_surface(pts, tri, what="surface")
+            tri, _ = orient_outward(pts, tri, normal_hint=normal_hint, what="surface")
+        if check:
+            check_surface(pts, tri, what="surface")
         cv = np.full(len(tri), SAC, dtype=np.int32) if cell_values is None else np.asarray(cell_values, np.int32)
         ed = np.zeros((0, 2), dtype=np.int64) if edges is None else np.asarray(edges, dtype=np.int64)
         ev = np.zeros(0, dtype=np.int32) if edge_values is None else np.asarray(edge_values, dtype=np.int32)
@@ -98,7 +99,7 @@ def surface_mesh(
         ed = np.zeros((0, 2), dtype=np.int64)
         ev = np.zeros(0, dtype=np.int32)
     element = basix.ufl.element("Lagrange", "triangle", 1, shape=(3,))
-    partitioner = dolfinx.mesh.create_cell_partitioner(dolfinx.mesh.GhostMode.shared_facet, 2)
+    partitioner = dolfinx.mesh.create_cell_partitioner(modes[ghost_mode], 2)  # type: ignore[call-arg]  # singledispatch: the GhostMode variant takes (mode, links)
     mesh = dolfinx.mesh.create_mesh(comm, tri, ufl.Mesh(element), pts, partitioner)
     tdim = 2
     tags = []
@@ -113,66 +114,12 @@ def surface_mesh(
     return SurfaceMesh(mesh=mesh, cell_tags=tags[0], facet_tags=tags[1])
 
 
-# -- gmsh surfaces ---------------------------------------------------------------------------
-def _gmsh_arrays(gmsh, surface_groups: dict[int, list[int]], curve_groups: dict[int, list[int]]):
-    """Nodes, triangles with tags and tagged boundary edges of the current gmsh model."""
-    tags, coords, _ = gmsh.model.mesh.getNodes()
-    order = np.argsort(tags)
-    tags = tags[order]
-    pts = coords.reshape(-1, 3)[order]
-
-    def idx(node_tags):
-        return np.searchsorted(tags, node_tags)
-
-    tris, tvals = [], []
-    for value, ents in surface_groups.items():
-        for e in ents:
-            types, _, nodes = gmsh.model.mesh.getElements(2, e)
-            for t, nd in zip(types, nodes):
-                if t != 2:
-                    raise InputError("gmsh produced non-triangle surface elements")
-                tr = idx(nd).reshape(-1, 3)
-                tris.append(tr)
-                tvals.append(np.full(len(tr), value, dtype=np.int32))
-    eds, evals = [], []
-    for value, ents in curve_groups.items():
-        for e in ents:
-            types, _, nodes = gmsh.model.mesh.getElements(1, e)
-            for t, nd in zip(types, nodes):
-                ed = idx(nd).reshape(-1, 2)
-                eds.append(ed)
-                evals.append(np.full(len(ed), value, dtype=np.int32))
-    tri = np.concatenate(tris)
-    used = np.unique(tri)
-    remap = -np.ones(len(pts), dtype=np.int64)
-    remap[used] = np.arange(len(used))
-    ed = remap[np.concatenate(eds)] if eds else np.zeros((0, 2), dtype=np.int64)
-    return (pts[used], remap[tri], np.concatenate(tvals), ed,
-            np.concatenate(evals) if evals else np.zeros(0, dtype=np.int32))
-
-
+# -- generated surfaces ----------------------------------------------------------------------
 def _run_gmsh(comm: MPI.Comm, build, *, h: float, normal_hint=None) -> SurfaceMesh:
     """Build on rank 0 with ``build(gmsh) -> (surface_groups, curve_groups)`` and distribute."""
     if not h > 0:
         raise InputError(f"edge length must be > 0, got {h}")
-    arrays = None
-    if comm.rank == 0:
-        import gmsh
-
-        gmsh.initialize(interruptible=False)
-        try:
-            gmsh.option.setNumber("General.Terminal", 0)
-            gmsh.option.setNumber("General.NumThreads", 1)
-            gmsh.model.add("wall")
-            sg, cg = build(gmsh)
-            gmsh.model.occ.synchronize()
-            gmsh.option.setNumber("Mesh.MeshSizeMax", h)
-            gmsh.option.setNumber("Mesh.MeshSizeMin", 0.5 * h)
-            gmsh.option.setNumber("Mesh.Algorithm", 6)
-            gmsh.model.mesh.generate(2)
-            arrays = _gmsh_arrays(gmsh, sg, cg)
-        finally:
-            gmsh.finalize()
+    arrays = occ_surface_arrays(build, h=h) if comm.rank == 0 else None
     pts, tri, tv, ed, ev = arrays if arrays is not None else (None,) * 5
     return surface_mesh(comm, pts, tri, cell_values=tv, edges=ed, edge_values=ev, normal_hint=normal_hint)
 
@@ -203,13 +150,13 @@ def icosphere_arrays(radius: float, subdivisions: int) -> tuple[np.ndarray, np.n
     r = 2 / np.sqrt(5.0)
     upper = [(r * np.cos(2 * np.pi * k / 5), r * np.sin(2 * np.pi * k / 5), z) for k in range(5)]
     lower = [(r * np.cos(2 * np.pi * (k + 0.5) / 5), r * np.sin(2 * np.pi * (k + 0.5) / 5), -z) for k in range(5)]
-    pts = [(0, 0, 1.0)] + upper + lower + [(0, 0, -1.0)]
+    corners = [(0, 0, 1.0)] + upper + lower + [(0, 0, -1.0)]
     tri = []
     for k in range(5):
         u0, u1 = 1 + k, 1 + (k + 1) % 5
         l0, l1 = 6 + k, 6 + (k + 1) % 5
         tri += [(0, u0, u1), (u0, l0, u1), (u1, l0, l1), (11, l1, l0)]
-    pts = [np.array(p, dtype=float) for p in pts]
+    pts = [np.array(p, dtype=float) for p in corners]
     for _ in range(subdivisions):
         cache: dict[tuple[int, int], int] = {}
 
@@ -282,40 +229,21 @@ def sphere_on_tube(
 
     The sphere's centre sits at height ``neck_offset`` (default: so that the
     neck is about 0.65 of the sac diameter wide) above the tube axis. Cells of
-    the sphere are tagged :data:`SAC`, those of the tube :data:`PARENT_VESSEL`.
+    the sphere are tagged :data:`SAC`, those of the tube :data:`PARENT_VESSEL`;
+    the outlet at ``x < 0`` is ``outlet_tag(1)``. The geometry is
+    :func:`contour_fenicsx.meshes.anatomy.generate_sphere_on_tube` with
+    ``sidewall=True``.
     """
-    if neck_offset is None:
-        a = 0.65 * sac_radius
-        neck_offset = float(np.sqrt(sac_radius**2 - a**2) + np.sqrt(max(vessel_radius**2 - a**2, 0.0)))
-        neck_offset = max(neck_offset, vessel_radius + 0.3 * sac_radius)
-
-    def build(gmsh):
-        occ = gmsh.model.occ
-        cyl = occ.addCylinder(-vessel_length / 2, 0, 0, vessel_length, 0, 0, vessel_radius)
-        sph = occ.addSphere(0, 0, neck_offset, sac_radius)
-        out, _ = occ.fuse([(3, cyl)], [(3, sph)])
-        occ.synchronize()
-        faces = gmsh.model.getBoundary(out, oriented=False)
-        sac, vessel, caps = [], [], []
-        for d, t in faces:
-            bb = gmsh.model.getBoundingBox(d, t)
-            if bb[3] - bb[0] < 1e-6 * vessel_length:
-                caps.append(t)
-            elif bb[5] > vessel_radius * (1 + 1e-6):
-                sac.append(t)
-            else:
-                vessel.append(t)
-        occ.remove([(2, t) for t in caps])
-        occ.remove(out)
-        occ.synchronize()
-        outlets = {1: [], 2: []}
-        for d, t in gmsh.model.getEntities(1):
-            bb = gmsh.model.getBoundingBox(1, t)
-            if bb[3] - bb[0] < 1e-6 * vessel_length:
-                outlets[1 if bb[0] < 0 else 2].append(t)
-        return {SAC: sac, PARENT_VESSEL: vessel}, {outlet_tag(1): outlets[1], outlet_tag(2): outlets[2]}
-
-    return _run_gmsh(comm, build, h=h)
+    if not h > 0:
+        raise InputError(f"edge length must be > 0, got {h}")
+    if comm.rank != 0:
+        return surface_mesh(comm, None, None, orient=False)
+    a = generate_sphere_on_tube(tube_radius_mm=vessel_radius, tube_length_mm=vessel_length,
+                                sphere_radius_mm=sac_radius, edge_length_mm=h, sidewall=True,
+                                neck_offset_mm=neck_offset)
+    edges, values = a.outlet_edges()
+    return surface_mesh(comm, a.points, a.triangles, cell_values=a.cell_tags, edges=edges, edge_values=values,
+                        orient=False)
 
 
 def rectangle(comm: MPI.Comm, *, lx: float, ly: float, nx: int, ny: int) -> SurfaceMesh:
@@ -350,8 +278,6 @@ def rectangle(comm: MPI.Comm, *, lx: float, ly: float, nx: int, ny: int) -> Surf
 
 def nearest_vertex(mesh: dolfinx.mesh.Mesh, point, *, tol: float) -> np.ndarray:
     """Local vertex indices (owned or ghost) within ``tol`` of ``point`` (empty where none)."""
-    from contour_fenicsx.wall.mesh_checks import vertex_geometry_nodes
-
     x = mesh.geometry.x[vertex_geometry_nodes(mesh)]
     d = np.linalg.norm(x - np.asarray(point, dtype=float), axis=1)
     return np.flatnonzero(d < tol).astype(np.int32)
@@ -361,7 +287,6 @@ __all__ = [
     "SurfaceMesh",
     "flat_disc",
     "nearest_vertex",
-    "orient_triangles",
     "rectangle",
     "icosphere_arrays",
     "sphere",
