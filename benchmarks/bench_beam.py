@@ -38,6 +38,13 @@ from pathlib import Path
 
 import numpy as np
 from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
+from mpi4py import MPI
+
+from contour_fenicsx import tags
+from contour_fenicsx.beam import BeamModel, BeamSection
+from contour_fenicsx.beam.meshes import END, START, wires_mesh
+from contour_fenicsx.meshes.braid import build_braid_mesh
+from contour_fenicsx.solvers import SolverOptions, StepperOptions
 
 SOLVERS = {
     "lu-nd": {"linear_solver": "lu", "ordering": "nd"},
@@ -63,13 +70,6 @@ def braid_like_wires(n_wires: int, n_per_wire: int, degree: int) -> list[np.ndar
 
 
 def run_case(n_elements: int, degree: int, solver: str, repeat: int) -> dict:
-    from mpi4py import MPI
-
-    from contour_fenicsx.beam.meshes import END, START, wires_mesh
-    from contour_fenicsx.beam.model import BeamModel
-    from contour_fenicsx.beam.sections import BeamSection
-    from contour_fenicsx.solvers import SolverOptions, StepperOptions
-
     comm = MPI.COMM_WORLD
     n_wires = 16
     per = max(1, n_elements // n_wires)
@@ -137,12 +137,6 @@ def markdown_table(result: dict) -> str:
 
 def run_braid(degree: int) -> dict:
     """The default braid: zero residual unloaded, then its sag under gravity with the hub clamped."""
-    from mpi4py import MPI
-
-    from contour_fenicsx import tags
-    from contour_fenicsx.beam import BeamModel, BeamSection
-    from contour_fenicsx.meshes.braid import build_braid_mesh
-
     comm = MPI.COMM_WORLD
     t0 = time.perf_counter()
     bm = build_braid_mesh(comm=comm, coordinate_degree=degree, with_diagnostics=False)
@@ -169,8 +163,6 @@ def run_braid(degree: int) -> dict:
 
 
 def main(argv=None) -> dict:
-    from mpi4py import MPI
-
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--elements", type=int, nargs="+", default=[1000, 10000, 20000, 40000])
     ap.add_argument("--degrees", type=int, nargs="+", default=[1, 2])

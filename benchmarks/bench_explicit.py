@@ -42,15 +42,24 @@ import sys
 import time
 from pathlib import Path
 
+import dolfinx.fem.petsc
 import numpy as np
+import scipy.sparse as sp
 from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
+from mpi4py import MPI
+from petsc4py import PETSc
+from scipy.sparse.linalg import lobpcg
+
+from contour_fenicsx.beam.model import BeamModel, NewmarkParameters, RayleighDamping
+from contour_fenicsx.beam.sections import BeamSection
+from contour_fenicsx.deploy.protocol import preset
+from contour_fenicsx.meshes.braid import BraidParameters, build_braid_mesh
+from contour_fenicsx.tags import HUB
 
 HERE = Path(__file__).resolve().parent
 
 
-def _csr(A) -> scipy.sparse.csr_matrix:  # noqa: F821
-    import scipy.sparse as sp
-
+def _csr(A) -> sp.csr_matrix:
     ip, ix, a = A.getValuesCSR()
     n = A.getSize()[0]
     return sp.csr_matrix((a.copy(), ix.copy(), ip.copy()), shape=(n, n))
@@ -61,7 +70,6 @@ def _largest(K, M=None) -> float:
     largest Rayleigh-Ritz value of LOBPCG (every Ritz value is at most the eigenvalue it approximates, so
     an unconverged one still bounds it from below; the top of a braid's spectrum is clustered and ARPACK
     did not converge on it)."""
-    from scipy.sparse.linalg import lobpcg
 
     rng = np.random.default_rng(0)
     X = rng.standard_normal((K.shape[0], 8))
@@ -70,16 +78,6 @@ def _largest(K, M=None) -> float:
 
 
 def run(*, preset_name: str, record: Path) -> dict:
-    import dolfinx.fem.petsc
-    from mpi4py import MPI
-    from petsc4py import PETSc
-
-    from contour_fenicsx.beam.model import BeamModel, NewmarkParameters, RayleighDamping
-    from contour_fenicsx.beam.sections import BeamSection
-    from contour_fenicsx.deploy.protocol import preset
-    from contour_fenicsx.meshes.braid import BraidParameters, build_braid_mesh
-    from contour_fenicsx.tags import HUB
-
     comm = MPI.COMM_WORLD
     if comm.size != 1:
         raise SystemExit("bench_explicit.py runs on one rank")
@@ -114,7 +112,6 @@ def run(*, preset_name: str, record: Path) -> dict:
     lumped = np.asarray(Mf.sum(axis=1)).ravel()
     if np.any(lumped <= 0):
         raise SystemExit("the row-sum lumped mass has non-positive entries")
-    import scipy.sparse as sp
 
     Dh = sp.diags(1.0 / np.sqrt(lumped))
     lam_lumped = _largest((Dh @ Ks @ Dh).tocsc())

@@ -214,11 +214,11 @@ class _FibreHistory:
             raise RuntimeError("commit() before evaluate()")
         self.xi, self.sense, self.sigma = (a.copy() for a in self._trial)
 
-    def snapshot(self):
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Copy of the committed history."""
         return self.xi.copy(), self.sense.copy(), self.sigma.copy()
 
-    def restore(self, snap) -> None:
+    def restore(self, snap: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
         """Return to a snapshot."""
         self.xi, self.sense, self.sigma = (a.copy() for a in snap)
 

@@ -40,7 +40,11 @@ a section whose stiffness is diagonal unchanged.
 
 from __future__ import annotations
 
+from typing import cast
+
+import dolfinx
 import ufl
+from ufl.core.expr import Expr
 
 from contour_fenicsx.forms.dynamics import newmark_acceleration, newmark_velocity
 from contour_fenicsx.forms.rotations import rotation_matrix, tangent_operator
@@ -48,29 +52,29 @@ from contour_fenicsx.forms.rotations import rotation_matrix, tangent_operator
 E1 = ufl.as_vector([1.0, 0.0, 0.0])
 
 
-def split_unknown(w):
+def split_unknown(w: Expr) -> tuple[Expr, Expr]:
     """``(u, dtheta)`` from a 6-component beam unknown (or test/trial function)."""
     return ufl.as_vector([w[0], w[1], w[2]]), ufl.as_vector([w[3], w[4], w[5]])
 
 
-def d_ds(f, t0):
+def d_ds(f: Expr, t0: Expr) -> Expr:
     """Derivative along the reference arc length, ``grad(f) . t0`` (UFL)."""
     return ufl.dot(ufl.grad(f), t0)
 
 
-def unit_tangent(mesh):
+def unit_tangent(mesh: dolfinx.mesh.Mesh) -> Expr:
     """Unit tangent of a 1D mesh cell, pointing from its local vertex 0 to 1 (UFL)."""
     J = ufl.Jacobian(mesh)
     t = ufl.as_vector([J[0, 0], J[1, 0], J[2, 0]])
     return t / ufl.sqrt(ufl.dot(t, t))
 
 
-def current_triad(dtheta, Lambda_n):
+def current_triad(dtheta: Expr, Lambda_n: Expr) -> Expr:
     """``Lambda = R(dtheta) Lambda_n`` (UFL)."""
     return rotation_matrix(dtheta) * Lambda_n
 
 
-def beam_strains(u, dtheta, t0, Lambda_n, kappa_n):
+def beam_strains(u: Expr, dtheta: Expr, t0: Expr, Lambda_n: Expr, kappa_n: Expr) -> tuple[Expr, Expr, Expr]:
     """Strains ``(Gamma, K - K_0, Lambda)`` of the incremental formulation (UFL).
 
     Args:
@@ -87,20 +91,21 @@ def beam_strains(u, dtheta, t0, Lambda_n, kappa_n):
     return Gamma, K, Lam
 
 
-def _quadratic(C, e):
+def _quadratic(C: Expr, e: Expr) -> Expr:
     """``e . C e`` for a diagonal given as a 3-vector or a full 3x3 tensor."""
     if len(C.ufl_shape) == 1:
-        return sum(C[i] * e[i] ** 2 for i in range(3))
+        return cast(Expr, sum(C[i] * e[i] ** 2 for i in range(3)))  # (a UFL sum: the 0 start drops out)
     return ufl.dot(e, C * e)
 
 
-def _apply(C, e):
+def _apply(C: Expr, e: Expr) -> Expr:
     if len(C.ufl_shape) == 1:
         return ufl.as_vector([C[i] * e[i] for i in range(3)])
     return C * e
 
 
-def strain_energy_density(Gamma, K, C_N, C_M, Gamma_p=None, K_p=None, C_NM=None):
+def strain_energy_density(Gamma: Expr, K: Expr, C_N: Expr, C_M: Expr, Gamma_p: Expr | None = None,
+                          K_p: Expr | None = None, C_NM: Expr | None = None) -> Expr:
     """Eq. 8 integrand ``1/2 Ge.C_N Ge + 1/2 Ke.C_M Ke`` with elastic strains ``Ge, Ke`` (UFL).
 
     ``C_N, C_M``: 3-vectors (diagonal) or 3x3 tensors, any UFL expression.
@@ -116,7 +121,8 @@ def strain_energy_density(Gamma, K, C_N, C_M, Gamma_p=None, K_p=None, C_NM=None)
     return W
 
 
-def material_stress_resultants(Gamma, K, C_N, C_M, Gamma_p=None, K_p=None, C_NM=None):
+def material_stress_resultants(Gamma: Expr, K: Expr, C_N: Expr, C_M: Expr, Gamma_p: Expr | None = None,
+                               K_p: Expr | None = None, C_NM: Expr | None = None) -> tuple[Expr, Expr]:
     """Material force and moment ``(N, M) = (C_N Ge + C_NM Ke, C_M Ke + C_NM^T Ge)`` (UFL)."""
     Ge = Gamma if Gamma_p is None else Gamma - Gamma_p
     Ke = K if K_p is None else K - K_p
@@ -127,7 +133,7 @@ def material_stress_resultants(Gamma, K, C_N, C_M, Gamma_p=None, K_p=None, C_NM=
     return N, M
 
 
-def point_load_work(dtheta, du_test, dtheta_test, force, moment):
+def point_load_work(dtheta: Expr, du_test: Expr, dtheta_test: Expr, force: Expr, moment: Expr) -> Expr:
     """Virtual work of a nodal force and moment (UFL, for a vertex measure).
 
     A spatial moment ``m`` works on the spin ``T(dtheta) delta dtheta``.
@@ -135,17 +141,18 @@ def point_load_work(dtheta, du_test, dtheta_test, force, moment):
     return ufl.dot(force, du_test) + ufl.dot(tangent_operator(dtheta).T * moment, dtheta_test)
 
 
-def follower(dtheta, vector_n):
+def follower(dtheta: Expr, vector_n: Expr) -> Expr:
     """A vector carried by the section: ``R(dtheta) v_n`` with ``v_n`` its committed value (UFL)."""
     return rotation_matrix(dtheta) * vector_n
 
 
-def material_rotation_increment(dtheta, Lambda_n):
+def material_rotation_increment(dtheta: Expr, Lambda_n: Expr) -> Expr:
     """``Lambda_n^T dtheta``: ``R(dtheta) Lambda_n = Lambda_n R(Lambda_n^T dtheta)`` (UFL)."""
     return Lambda_n.T * dtheta
 
 
-def rotational_newmark(dtheta, Lambda_n, W_n, A_n, dt, beta, gamma):
+def rotational_newmark(dtheta: Expr, Lambda_n: Expr, W_n: Expr, A_n: Expr, dt: Expr | float, beta: float,
+                       gamma: float) -> tuple[Expr, Expr]:
     """Material angular acceleration and velocity at ``t_{n+1}`` (Simo & Vu-Quoc 1988).
 
     Newmark's formulas applied to the material rotation increment
@@ -158,7 +165,8 @@ def rotational_newmark(dtheta, Lambda_n, W_n, A_n, dt, beta, gamma):
     return A, W
 
 
-def inertia_work(u_acc, u_vel, rho_A, Lam, A, W, J_rho, alpha, dtheta, du_test, dtheta_test):
+def inertia_work(u_acc: Expr, u_vel: Expr, rho_A: Expr, Lam: Expr, A: Expr, W: Expr, J_rho: Expr, alpha: Expr,
+                 dtheta: Expr, du_test: Expr, dtheta_test: Expr) -> Expr:
     """Virtual work of inertia plus mass-proportional damping (UFL).
 
     Translational: ``rho_A (a + alpha v) . du``. Rotational: the spatial
@@ -173,7 +181,8 @@ def inertia_work(u_acc, u_vel, rho_A, Lam, A, W, J_rho, alpha, dtheta, du_test, 
     )
 
 
-def strain_rate_damping_work(beta_R, C_N, C_M, Gamma_rate, K_rate, dGamma, dK):
+def strain_rate_damping_work(beta_R: Expr, C_N: Expr, C_M: Expr, Gamma_rate: Expr, K_rate: Expr, dGamma: Expr,
+                             dK: Expr) -> Expr:
     """Stiffness-proportional damping: ``beta (C_N Gamma_dot . dGamma + C_M K_dot . dK)`` (UFL).
 
     With Newmark-consistent strain rates this is ``beta K v`` of linear
@@ -182,7 +191,7 @@ def strain_rate_damping_work(beta_R, C_N, C_M, Gamma_rate, K_rate, dGamma, dK):
     return beta_R * (ufl.dot(_apply(C_N, Gamma_rate), dGamma) + ufl.dot(_apply(C_M, K_rate), dK))
 
 
-def kinetic_energy_density(u_vel, rho_A, W, J_rho):
+def kinetic_energy_density(u_vel: Expr, rho_A: Expr, W: Expr, J_rho: Expr) -> Expr:
     """``1/2 rho_A v.v + 1/2 W.J W`` (UFL)."""
     return 0.5 * rho_A * ufl.dot(u_vel, u_vel) + 0.5 * ufl.dot(W, _apply(J_rho, W))
 

@@ -14,18 +14,25 @@ The same expressions apply to rotation increments written as vectors
 
 from __future__ import annotations
 
+from typing import Any
 
-def newmark_acceleration(increment, v_n, a_n, dt, beta):
+from ufl.core.expr import Expr
+
+#: A UFL expression or a number (a time step, a Newmark parameter).
+Scalar = Expr | float
+
+
+def newmark_acceleration(increment: Expr, v_n: Expr, a_n: Expr, dt: Scalar, beta: float) -> Expr:
     """Acceleration at ``t_{n+1}`` from the increment ``u - u_n`` (UFL)."""
     return (increment - dt * v_n) / (beta * dt**2) - (1.0 - 2.0 * beta) / (2.0 * beta) * a_n
 
 
-def newmark_velocity(a, v_n, a_n, dt, gamma):
+def newmark_velocity(a: Expr, v_n: Expr, a_n: Expr, dt: Scalar, gamma: float) -> Expr:
     """Velocity at ``t_{n+1}`` given the new acceleration ``a`` (UFL)."""
     return v_n + dt * ((1.0 - gamma) * a_n + gamma * a)
 
 
-def newmark_update(increment, v_n, a_n, dt: float, beta: float, gamma: float):
+def newmark_update(increment: Any, v_n: Any, a_n: Any, dt: float, beta: float, gamma: float) -> tuple[Any, Any]:
     """Numpy (or UFL) version of both formulas: returns ``(v, a)``.
 
     Use it after a converged step to commit the new velocity and acceleration

@@ -30,8 +30,10 @@ the singularity of ``T`` at ``|theta| = 2 pi``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import ufl
+from ufl.core.expr import Expr
 
 #: Below this value of ``theta . theta`` the Taylor series are used.
 X_SWITCH = 0.25
@@ -44,24 +46,24 @@ _B_SERIES = tuple((-1) ** k / math.factorial(2 * k + 2) for k in range(_N_TERMS)
 _C_SERIES = tuple((-1) ** k / math.factorial(2 * k + 3) for k in range(_N_TERMS))
 
 
-def _horner(coeffs, x):
+def _horner(coeffs: Sequence[float], x: Expr) -> Expr | float:
     out = coeffs[-1]
     for c in reversed(coeffs[:-1]):
         out = c + x * out
     return out
 
 
-def skew(v):
+def skew(v: Expr) -> Expr:
     """The 3x3 skew tensor ``skew(v) w = v x w`` (UFL)."""
     return ufl.as_matrix([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
 
 
-def axial(A):
+def axial(A: Expr) -> Expr:
     """The axial vector of the skew part of a 3x3 tensor: ``axial(skew(v)) = v`` (UFL)."""
     return ufl.as_vector([(A[2, 1] - A[1, 2]) / 2, (A[0, 2] - A[2, 0]) / 2, (A[1, 0] - A[0, 1]) / 2])
 
 
-def rodrigues_coefficients(theta):
+def rodrigues_coefficients(theta: Expr) -> tuple[Expr, Expr, Expr]:
     """``(a, b, c)`` of Rodrigues' formula and the tangent operator (UFL scalars).
 
     ``a = sin t / t``, ``b = (1 - cos t) / t^2``, ``c = (t - sin t) / t^3`` with
@@ -80,14 +82,14 @@ def rodrigues_coefficients(theta):
     return a, b, c
 
 
-def rotation_matrix(theta):
+def rotation_matrix(theta: Expr) -> Expr:
     """Rodrigues' rotation tensor ``R(theta) = exp(skew(theta))`` (UFL)."""
     a, b, _ = rodrigues_coefficients(theta)
     W = skew(theta)
     return ufl.Identity(3) + a * W + b * W * W
 
 
-def tangent_operator(theta):
+def tangent_operator(theta: Expr) -> Expr:
     """Spatial tangent operator ``T(theta)`` with ``dR R^T = skew(T dtheta)`` (UFL).
 
     Its transpose gives the material spin, ``R^T dR = skew(T^T dtheta)``; for a

@@ -23,10 +23,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import dolfinx
 import ufl
+from ufl.core.expr import Expr
 
 
-def unit(v):
+def unit(v: Expr) -> Expr:
     """``v / |v|``."""
     return v / ufl.sqrt(ufl.dot(v, v))
 
@@ -59,7 +61,7 @@ class SurfaceKinematics:
     x: ufl.core.expr.Expr
 
 
-def surface_kinematics(mesh, u) -> SurfaceKinematics:
+def surface_kinematics(mesh: dolfinx.mesh.Mesh, u: Expr) -> SurfaceKinematics:
     """Kinematics of the displacement ``u`` (3-vector) on the surface ``mesh`` (gdim 3)."""
     Jm = ufl.Jacobian(mesh)
     F = ufl.Identity(3) + ufl.grad(u)
@@ -79,7 +81,7 @@ def surface_kinematics(mesh, u) -> SurfaceKinematics:
     )
 
 
-def hinge_angle(n1, n2, tau):
+def hinge_angle(n1: Expr, n2: Expr, tau: Expr) -> Expr:
     """Signed angle from normal ``n1`` to ``n2`` about the edge tangent ``tau``.
 
     ``tau`` is the edge direction as run by the cell of ``n1`` (``n1 x mu1``
@@ -89,7 +91,7 @@ def hinge_angle(n1, n2, tau):
     return ufl.atan2(-ufl.dot(ufl.cross(n1, n2), tau), ufl.dot(n1, n2))
 
 
-def edge_tangent(kin: SurfaceKinematics, conormal, side: str | None = None):
+def edge_tangent(kin: SurfaceKinematics, conormal: Expr, side: str | None = None) -> tuple[Expr, Expr]:
     """Reference and current unit edge tangents seen from one cell.
 
     Args:
@@ -97,13 +99,16 @@ def edge_tangent(kin: SurfaceKinematics, conormal, side: str | None = None):
         conormal: ``ufl.FacetNormal(mesh)``: on a manifold, the reference
             outward conormal of each cell (in the cell's plane).
         side: ``"+"`` or ``"-"`` on interior facets, ``None`` on exterior ones.
+
+    Returns:
+        ``(tau_ref, tau)``.
     """
     r = (lambda e: e(side)) if side else (lambda e: e)
     tau_ref = ufl.cross(r(kin.normal_ref), r(conormal))
     return tau_ref, unit(r(kin.F) * tau_ref)
 
 
-def interior_hinge_angle_change(kin: SurfaceKinematics, conormal):
+def interior_hinge_angle_change(kin: SurfaceKinematics, conormal: Expr) -> Expr:
     """``theta - theta_ref`` on interior facets (use in ``dS`` integrals)."""
     tau_ref, tau = edge_tangent(kin, conormal, "+")
     theta = hinge_angle(kin.normal("+"), kin.normal("-"), tau)
@@ -111,7 +116,7 @@ def interior_hinge_angle_change(kin: SurfaceKinematics, conormal):
     return theta - theta_ref
 
 
-def clamped_hinge_angle(kin: SurfaceKinematics, conormal):
+def clamped_hinge_angle(kin: SurfaceKinematics, conormal: Expr) -> Expr:
     """Rotation of the cell normal about a clamped boundary edge (use in ``ds``).
 
     A clamped edge keeps the reference tangent plane of its cell: the angle
@@ -121,14 +126,14 @@ def clamped_hinge_angle(kin: SurfaceKinematics, conormal):
     return hinge_angle(kin.normal, kin.normal_ref, tau)
 
 
-def normal_normal(sigma, conormal, side: str | None = None):
+def normal_normal(sigma: Expr, conormal: Expr, side: str | None = None) -> Expr:
     """``mu . sigma mu`` with the reference conormal of a cell (or of one side)."""
     if side:
         return ufl.dot(conormal(side), sigma(side) * conormal(side))
     return ufl.dot(conormal, sigma * conormal)
 
 
-def enclosed_volume_density(kin: SurfaceKinematics, *, axis=None, origin=None):
+def enclosed_volume_density(kin: SurfaceKinematics, *, axis: Expr | None = None, origin: Expr | None = None) -> Expr:
     """Integrand (per reference area) of the volume enclosed by the current surface.
 
     For a closed surface with outward normals, ``V = (1/3) int x . n da``. For

@@ -40,8 +40,11 @@ so changing a value never recompiles a form.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
+import dolfinx
 import ufl
+from ufl.core.expr import Expr
 
 from contour_fenicsx.forms.shell_kinematics import (
     SurfaceKinematics,
@@ -68,7 +71,7 @@ class YeohShellCoefficients:
     thickness: ufl.core.expr.Expr
 
 
-def yeoh_energy(I1b, J, c: YeohShellCoefficients, *, incompressible: bool):
+def yeoh_energy(I1b: Expr, J: Expr | float, c: YeohShellCoefficients, *, incompressible: bool) -> Expr:
     """Yeoh strain energy per unit reference volume (MPa)."""
     x = I1b - 3
     W = c.C10 * x + c.C20 * x**2 + c.C30 * x**3
@@ -77,7 +80,7 @@ def yeoh_energy(I1b, J, c: YeohShellCoefficients, *, incompressible: bool):
     return W
 
 
-def membrane_invariants(kin: SurfaceKinematics, lam3=None):
+def membrane_invariants(kin: SurfaceKinematics, lam3: Expr | None = None) -> tuple[Expr, Expr | float]:
     """``(I1b, J)`` of the plane-stress shell state.
 
     Args:
@@ -93,13 +96,13 @@ def membrane_invariants(kin: SurfaceKinematics, lam3=None):
     return J ** (-2.0 / 3.0) * (i1_plane + lam3**2), J
 
 
-def membrane_energy(kin: SurfaceKinematics, c: YeohShellCoefficients, lam3=None):
+def membrane_energy(kin: SurfaceKinematics, c: YeohShellCoefficients, lam3: Expr | None = None) -> Expr:
     """Membrane energy per unit reference area: ``t W`` (N/mm)."""
     I1b, J = membrane_invariants(kin, lam3)
     return c.thickness * yeoh_energy(I1b, J, c, incompressible=lam3 is None)
 
 
-def bending_lame(c: YeohShellCoefficients, *, incompressible: bool):
+def bending_lame(c: YeohShellCoefficients, *, incompressible: bool) -> tuple[Expr, Expr]:
     """``(mu, lambda*)``: shear modulus and plane-stress Lame constant of the bending law.
 
     ``lambda* = 2 mu lambda / (lambda + 2 mu)`` with ``lambda = K - 2 mu / 3``;
@@ -112,7 +115,7 @@ def bending_lame(c: YeohShellCoefficients, *, incompressible: bool):
     return mu, 2 * mu * lam / (lam + 2 * mu)
 
 
-def bending_complementary_energy(sigma, c: YeohShellCoefficients, *, incompressible: bool):
+def bending_complementary_energy(sigma: Expr, c: YeohShellCoefficients, *, incompressible: bool) -> Expr:
     """``1/2 sigma : C_b^-1 : sigma`` per unit reference area (N/mm).
 
     ``C_b = (t^3 / 12) (2 mu I + lambda* I x I)`` on the tangent plane; the
@@ -123,16 +126,17 @@ def bending_complementary_energy(sigma, c: YeohShellCoefficients, *, incompressi
     return (ufl.inner(sigma, sigma) - lam_s / (2 * mu + 2 * lam_s) * ufl.tr(sigma) ** 2) / (4 * mu * a)
 
 
-def element_curvature(kin: SurfaceKinematics, u):
+def element_curvature(kin: SurfaceKinematics, u: Expr) -> Expr:
     """``H_nu = sum_i nu_i grad(grad(u_i))``: curvature inside a cell (zero for P1).
 
     On flat reference cells the reference term vanishes.
     """
-    return sum(kin.normal[i] * ufl.grad(ufl.grad(u[i])) for i in range(3))
+    return cast(Expr, sum(kin.normal[i] * ufl.grad(ufl.grad(u[i])) for i in range(3)))  # (a UFL sum)
 
 
-def hhj_curvature_pairing(kin: SurfaceKinematics, u, sigma, conormal, *, dx, dS, ds_clamped=None,
-                          element_term: bool = False):
+def hhj_curvature_pairing(kin: SurfaceKinematics, u: Expr, sigma: Expr, conormal: Expr, *, dx: ufl.Measure,
+                          dS: ufl.Measure, ds_clamped: ufl.Measure | None = None,
+                          element_term: bool = False) -> ufl.Form:
     """``<kappa(u), sigma>``: the distributional curvature change tested with ``sigma``.
 
     Args:
@@ -140,7 +144,8 @@ def hhj_curvature_pairing(kin: SurfaceKinematics, u, sigma, conormal, *, dx, dS,
         u: Displacement (for the element term).
         sigma: Moment tensor (HHJ).
         conormal: ``ufl.FacetNormal(mesh)``.
-        dx, dS: Cell and interior-facet measures (with quadrature degrees).
+        dx: Cell measure (with its quadrature degree).
+        dS: Interior-facet measure (with its quadrature degree).
         ds_clamped: Exterior-facet measure restricted to clamped edges, or None.
         element_term: Add ``H_nu : sigma`` (needed for degree >= 2).
     """
@@ -154,22 +159,24 @@ def hhj_curvature_pairing(kin: SurfaceKinematics, u, sigma, conormal, *, dx, dS,
     return form
 
 
-def hhj_bending_lagrangian(kin: SurfaceKinematics, u, sigma, c: YeohShellCoefficients, conormal, *, dx, dS,
-                           ds_clamped=None, incompressible: bool, element_term: bool = False):
+def hhj_bending_lagrangian(kin: SurfaceKinematics, u: Expr, sigma: Expr, c: YeohShellCoefficients, conormal: Expr,
+                           *, dx: ufl.Measure, dS: ufl.Measure, ds_clamped: ufl.Measure | None = None,
+                           incompressible: bool, element_term: bool = False) -> ufl.Form:
     """Bending part of the shell Lagrangian: ``<kappa(u), sigma> - 1/2 sigma : C_b^-1 : sigma``."""
     return hhj_curvature_pairing(kin, u, sigma, conormal, dx=dx, dS=dS, ds_clamped=ds_clamped,
                                  element_term=element_term) - bending_complementary_energy(
         sigma, c, incompressible=incompressible) * dx
 
 
-def plate_modulus(c: YeohShellCoefficients, *, incompressible: bool):
+def plate_modulus(c: YeohShellCoefficients, *, incompressible: bool) -> Expr:
     """Bending stiffness ``D = t^3/12 (2 mu + lambda*)`` (N mm)."""
     mu, lam_s = bending_lame(c, incompressible=incompressible)
     return c.thickness**3 / 12 * (2 * mu + lam_s)
 
 
-def hinge_bending_energy(kin: SurfaceKinematics, c: YeohShellCoefficients, mesh, conormal, *, dS,
-                         ds_clamped=None, incompressible: bool):
+def hinge_bending_energy(kin: SurfaceKinematics, c: YeohShellCoefficients, mesh: dolfinx.mesh.Mesh, conormal: Expr,
+                         *, dS: ufl.Measure, ds_clamped: ufl.Measure | None = None,
+                         incompressible: bool) -> ufl.Form:
     """Discrete-shell hinge energy ``sum_E D (theta - theta_ref)^2 |E|^2 / (A+ + A-)``.
 
     The weight makes it exact for cylindrical bending of an equilateral mesh;
@@ -185,7 +192,7 @@ def hinge_bending_energy(kin: SurfaceKinematics, c: YeohShellCoefficients, mesh,
     return form
 
 
-def follower_pressure_work(kin: SurfaceKinematics, v, pressure, sign=1.0):
+def follower_pressure_work(kin: SurfaceKinematics, v: Expr, pressure: Expr, sign: float = 1.0) -> Expr:
     """Virtual work density of a pressure on the current surface: ``sign p n . v da/dA``.
 
     ``sign = +1`` pushes along the cell normals, ``-1`` against them. Its
@@ -194,7 +201,8 @@ def follower_pressure_work(kin: SurfaceKinematics, v, pressure, sign=1.0):
     return sign * pressure * ufl.dot(kin.area_vector, v)
 
 
-def inertia_and_damping_work(acceleration, velocity, v, *, density, thickness, alpha):
+def inertia_and_damping_work(acceleration: Expr, velocity: Expr, v: Expr, *, density: Expr, thickness: Expr,
+                             alpha: Expr) -> Expr:
     """``rho t (a + alpha v) . v_test`` per unit reference area (mass-proportional Rayleigh part)."""
     return density * thickness * ufl.dot(acceleration + alpha * velocity, v)
 

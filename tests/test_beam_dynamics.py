@@ -12,6 +12,7 @@ from mpi4py import MPI
 from contour_fenicsx.beam.meshes import END, START, curve_mesh, straight_line
 from contour_fenicsx.beam.model import BeamModel, NewmarkParameters, RayleighDamping
 from contour_fenicsx.beam.sections import BeamSection
+from contour_fenicsx.solvers import StepperOptions
 
 SECTION = BeamSection.circular(0.1)  # paper's Nitinol, d = 0.1 mm
 L = 10.0
@@ -101,8 +102,6 @@ def test_violent_release_with_damped_newmark_and_step_cuts(comm):
     dt = T1/5000); a little numerical damping (rho_inf = 0.95) runs through. With
     max_rotation_increment = 0.1 rad some steps are rejected and cut (state, velocities
     included, restored), and the energy only decreases."""
-    from contour_fenicsx.solvers import StepperOptions
-
     wm = curve_mesh(comm, straight_line([0, 0, 0], [L, 0, 0]), 10)
     model = BeamModel(wm.mesh, SECTION, vertex_tags=wm.vertex_tags, max_rotation_increment=0.1,
                       dynamics=NewmarkParameters.from_spectral_radius(0.95), prefix="t_dyn_cut_")

@@ -5,15 +5,19 @@ from __future__ import annotations
 
 import math
 
+import basix.ufl
 import dolfinx
 import numpy as np
 import pytest
+import ufl
 from mpi4py import MPI
 
 from contour_fenicsx.beam import _so3
+from contour_fenicsx.beam.fields import QuadratureField
 from contour_fenicsx.beam.meshes import END, START, curve_mesh, helix, straight_line, wires_mesh
 from contour_fenicsx.beam.model import BeamModel, NewmarkParameters, RayleighDamping
 from contour_fenicsx.beam.sections import BeamSection
+from contour_fenicsx.contact.reference_models import polyline_mesh
 from contour_fenicsx.errors import ConvergenceError, InputError
 from contour_fenicsx.materials import NitinolParameters
 
@@ -255,10 +259,6 @@ def test_inelastic_curvature_and_field_stiffness_hooks(comm):
     """The superelasticity hooks: an inelastic curvature K_p = (0, 0, 2 pi / L) makes a
     clamped, unloaded wire roll into a stress-free circle; a stiffness given as a
     quadrature field (EI doubled) halves the curvature under an end moment."""
-    import ufl
-
-    from contour_fenicsx.beam.fields import QuadratureField
-
     wm = curve_mesh(comm, straight_line([0, 0, 0], [1, 0, 0]), 20)
     sec = BeamSection(EA_N=1e4, GA2_N=1e4, GA3_N=1e4, GJ_Nmm2=1.0, EI2_Nmm2=1.0, EI3_Nmm2=1.0)
     model = BeamModel(wm.mesh, sec, vertex_tags=wm.vertex_tags, prefix="t_hook_")
@@ -291,8 +291,6 @@ def test_junction_of_three_wires(comm):
     clamped, a load P out of plane at the junction. By symmetry the junction does not turn,
     so each arm is a clamped-guided beam carrying P/3: with P1 and one Gauss point the nodal
     deflection is P/36 (1 - 1/N^2) (EI = 1) plus the shear part P/(3 GA)."""
-    import basix.ufl
-
     n = 8
     pts, cells = [np.zeros((1, 3))], []
     for k in range(3):
@@ -319,10 +317,6 @@ def test_junction_of_three_wires(comm):
 
 def test_clear_conditions_and_set_damping(comm):
     """Removing a held end frees it (new Dirichlet set); damping changes in place and is validated."""
-    from contour_fenicsx.beam.model import NewmarkParameters, RayleighDamping
-    from contour_fenicsx.contact.reference_models import polyline_mesh
-    from contour_fenicsx.errors import InputError
-
     s = np.linspace(0.0, 1.0, 11)
     mesh, _ = polyline_mesh(comm, [np.column_stack([s, 0 * s, 0 * s])])
     sec = BeamSection.circular(0.03)

@@ -18,6 +18,7 @@ import pytest
 from contour_fenicsx.beam import END, START, BeamModel, BeamSection, curve_mesh
 from contour_fenicsx.beam.meshes import straight_line
 from contour_fenicsx.beam.superelastic import SuperelasticWires
+from contour_fenicsx.errors import InputError
 from contour_fenicsx.materials import NitinolParameters
 from contour_fenicsx.nitinol import SuperelasticWireSections
 from contour_fenicsx.solvers import StepperOptions
@@ -103,7 +104,6 @@ def test_end_moment_through_the_plateau_and_back(comm):
 def test_section_must_match_the_law(comm):
     wm = curve_mesh(comm, straight_line([0, 0, 0], [1, 0, 0]), 2)
     model = BeamModel(wm.mesh, BeamSection.circular(0.04, P), vertex_tags=wm.vertex_tags, prefix="t_se2_")
-    from contour_fenicsx.errors import InputError
 
     with pytest.raises(InputError, match="same"):
         SuperelasticWires(model, diameter_mm=D)

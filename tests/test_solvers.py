@@ -19,6 +19,7 @@ from contour_fenicsx.solvers import (
     SolverOptions,
     StepperOptions,
 )
+from contour_fenicsx.solvers.sparsity import ExtendedPattern, NonzeroCopy
 
 
 def _nonlinear_poisson(comm, n=8):
@@ -261,11 +262,6 @@ def test_stepper_forces_a_step_that_cycles_at_a_small_residual_only_when_allowed
 
 def test_divergence_tolerance_stops_a_growing_residual_early(comm):
     """divergence_tolerance: iterating stops (DIVERGED_DTOL) once the residual grows past the factor."""
-    from petsc4py import PETSc
-
-    from contour_fenicsx.solvers import SolverOptions
-    from contour_fenicsx.solvers.nonlinear import NonlinearSolver
-
     R = PETSc.SNES.ConvergedReason
     probe = object.__new__(NonlinearSolver)  # only the convergence test is exercised
     probe.options = SolverOptions(divergence_tolerance=100.0, atol=1e-12)
@@ -485,8 +481,6 @@ def test_a_grown_contribution_pattern_is_merged_in_and_equals_the_rebuilt_one(co
     """A contribution's pattern that grows between solves (new springs, as new contact candidates) is merged
     into the matrix (``sparsity_growth``) or, when the contribution cannot say what it gained, rebuilt from
     the whole; both give the same pattern and the same Newton iterates."""
-    from contour_fenicsx.solvers.sparsity import ExtendedPattern
-
     runs = {}
     for reset in (False, True):
         solver, springs, (u0, u1) = _two_bars_with_springs(comm, _Springs, f"t_grow{int(reset)}_", reset=reset)
@@ -576,8 +570,6 @@ def test_the_mumps_ordering_is_chosen_by_name_and_changes_no_iterate(comm):
 
 @pytest.mark.mpi
 def test_nonzero_copy_drops_zeros_and_round_off_and_rebuilds_only_for_new_entries(comm):
-    from contour_fenicsx.solvers.sparsity import NonzeroCopy
-
     n_local = 5
     N = n_local * comm.size
     r0 = n_local * comm.rank
@@ -629,8 +621,6 @@ def test_nonzero_copy_drops_zeros_and_round_off_and_rebuilds_only_for_new_entrie
 
 
 def test_factor_nonzeros_only_needs_an_aij_matrix():
-    from contour_fenicsx.errors import InputError
-
     with pytest.raises(InputError, match="aij"):
         SolverOptions(factor_nonzeros_only=True, matrix_type="baij")
     with pytest.raises(InputError, match="True or False"):
@@ -707,8 +697,6 @@ def test_lagged_rows_survive_a_pattern_that_grows_inside_a_solve(comm, reset):
 
 
 def test_lagged_blocks_are_checked():
-    from contour_fenicsx.errors import InputError
-
     with pytest.raises(InputError, match="tuple"):
         SolverOptions(lagged_blocks=[1])
     with pytest.raises(InputError, match="aij"):
@@ -726,8 +714,6 @@ def test_a_frozen_unknown_keeps_its_values_and_leaves_the_factorization(comm):
     Decoupled (spring off) and at rest, bar 0 takes the iterates of the whole solve; coupled (spring on) to a
     held bar 1 that is not at rest, bar 0 solves against it as against a Dirichlet condition; ``freeze(())``
     frees it again."""
-    from contour_fenicsx.errors import InputError
-
     opts = dict(factor_nonzeros_only=True, lagged_blocks=(1,))
     full, spring_f, (a0, a1) = _two_bars(comm, "t_frz_full_", **opts)
     r_full = full.solve()

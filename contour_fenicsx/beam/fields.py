@@ -39,7 +39,7 @@ class QuadratureField:
         arr = self.function.x.array.reshape(-1, self.size)
         return arr[self.dofs].reshape((len(self.cells), self.n_points) + self.shape).copy()
 
-    def assign(self, values: np.ndarray) -> None:
+    def assign(self, values: np.ndarray | float) -> None:
         """Set all values from an array broadcastable to ``(cells, points, *shape)``."""
         vals = np.broadcast_to(np.asarray(values, dtype=float), (len(self.cells), self.n_points) + self.shape)
         arr = self.function.x.array.reshape(-1, self.size)

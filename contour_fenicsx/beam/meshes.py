@@ -78,7 +78,7 @@ def wires_mesh(comm: MPI.Comm, wires: Sequence[np.ndarray], *, degree: int = 1) 
     starts = comm.bcast(starts, root=0)
     ends = comm.bcast(ends, root=0)
     element = basix.ufl.element("Lagrange", "interval", degree, shape=(3,))
-    mesh = dolfinx.mesh.create_mesh(comm, cells_arr, element, x)
+    mesh = dolfinx.mesh.create_mesh(comm, cells_arr, element, x)  # type: ignore[arg-type]  # typed as its base class
     # vertex tags from the input node numbers of the wire ends
     tdim = 1
     mesh.topology.create_connectivity(0, tdim)

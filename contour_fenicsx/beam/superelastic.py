@@ -21,12 +21,18 @@ and torsion stay elastic with the austenite moduli. The fibre history advances o
 
 from __future__ import annotations
 
+from typing import Any
+
+import dolfinx
 import numpy as np
+from petsc4py import PETSc
 
 from contour_fenicsx.beam.fields import QuadratureField, flatten
+from contour_fenicsx.beam.model import BeamModel
 from contour_fenicsx.errors import InputError
 from contour_fenicsx.materials import NitinolParameters
 from contour_fenicsx.nitinol import SuperelasticWireSections
+from contour_fenicsx.solvers import NonlinearSolver
 
 
 class SuperelasticWires:
@@ -46,7 +52,7 @@ class SuperelasticWires:
     pattern_version = 0
     adds_entries = False
 
-    def __init__(self, model, *, diameter_mm: float, params: NitinolParameters | None = None,
+    def __init__(self, model: BeamModel, *, diameter_mm: float, params: NitinolParameters | None = None,
                  n_radial: int = 3, n_angular: int = 8, min_tangent_ratio: float = 1e-3) -> None:
         if not (0.0 < min_tangent_ratio <= 1.0):
             raise InputError(f"min_tangent_ratio must lie in (0, 1], got {min_tangent_ratio}")
@@ -84,17 +90,18 @@ class SuperelasticWires:
         model.add_constitutive_hook(self)
 
     # -- Contribution protocol (fields only) -------------------------------------------
-    def setup(self, solver) -> None:  # noqa: D102
-        pass
+    def setup(self, solver: NonlinearSolver) -> None:
+        """Nothing to set up: the hook only updates fields."""
 
-    def sparsity(self):  # noqa: D102
+    def sparsity(self) -> None:
+        """No couplings beyond the finite element pattern."""
         return None
 
-    def add_residual(self, b) -> None:  # noqa: D102
-        pass
+    def add_residual(self, b: PETSc.Vec) -> None:
+        """No residual entries (the fields enter the forms)."""
 
-    def add_jacobian(self, A) -> None:  # noqa: D102
-        pass
+    def add_jacobian(self, A: PETSc.Mat) -> None:
+        """No Jacobian entries (the fields enter the forms)."""
 
     def prepare(self) -> None:
         """Update tangent and inelastic strains from the current iterate."""
@@ -129,12 +136,12 @@ class SuperelasticWires:
         self.sections.commit()
         self._fraction.assign(self.sections.martensite_fraction().reshape(self.n_cells, self.n_points))
 
-    def snapshot(self):
+    def snapshot(self) -> tuple[Any, np.ndarray, list[np.ndarray]]:
         """Committed fibre history and fields."""
         return (self.sections.snapshot(), self._fraction.function.x.array.copy(),
                 [f.function.x.array.copy() for f in (self.C_N, self.C_M, self.C_NM)])
 
-    def restore(self, snap) -> None:
+    def restore(self, snap: tuple[Any, np.ndarray, list[np.ndarray]]) -> None:
         """Return to a snapshot."""
         hist, frac, tangents = snap
         self.sections.restore(hist)
@@ -147,7 +154,7 @@ class SuperelasticWires:
         return self.sections.martensite_fraction().reshape(self.n_cells, self.n_points)
 
     @property
-    def martensite_field(self):
+    def martensite_field(self) -> dolfinx.fem.Function:
         """The committed martensite fraction as a quadrature Function (for output)."""
         return self._fraction.function
 

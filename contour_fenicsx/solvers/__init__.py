@@ -5,7 +5,8 @@ inputs; they know nothing of beams, walls or braids.
 """
 
 from contour_fenicsx.solvers.layout import BlockLayout
-from contour_fenicsx.solvers.nonlinear import JIT_WAIT, Contribution, NonlinearSolver, SolveReport, SolverOptions
+from contour_fenicsx.solvers.nonlinear import Contribution, NonlinearSolver
+from contour_fenicsx.solvers.options import JIT_WAIT, SolveReport, SolverOptions
 from contour_fenicsx.solvers.stepping import AdaptiveStepper, StepperOptions, StepRecord
 
 __all__ = [

@@ -7,7 +7,7 @@ import numpy as np
 
 
 @numba.njit(cache=True, inline="always")
-def _drop_limit(data, lo, hi, drop_tol):
+def _drop_limit(data: np.ndarray, lo: int, hi: int, drop_tol: float) -> float:
     """``drop_tol`` times the largest magnitude among ``data[lo:hi]`` (one row)."""
     big = 0.0
     for k in range(lo, hi):
@@ -18,10 +18,8 @@ def _drop_limit(data, lo, hi, drop_tol):
 
 
 @numba.njit(cache=True)
-def kept_entries(indptr, data, diag, drop_tol):
-    """Mask of the entries to keep: the diagonal, and those above ``drop_tol`` times their row's largest
-    magnitude.
-    """
+def kept_entries(indptr: np.ndarray, data: np.ndarray, diag: np.ndarray, drop_tol: float) -> np.ndarray:
+    """Mask of the entries to keep: the diagonal, and those above ``drop_tol`` times their row's largest magnitude."""
     n_rows = len(indptr) - 1
     kept = np.empty(len(data), dtype=np.bool_)
     for r in range(n_rows):
@@ -33,7 +31,8 @@ def kept_entries(indptr, data, diag, drop_tol):
 
 
 @numba.njit(cache=True)
-def gather_kept(indptr, data, diag, drop_tol, keep, out):
+def gather_kept(indptr: np.ndarray, data: np.ndarray, diag: np.ndarray, drop_tol: float, keep: np.ndarray,
+                out: np.ndarray) -> bool:
     """Copy the entries of ``data`` marked in ``keep`` to ``out``, in order; True when one outside is to be kept.
 
     "To be kept" is :func:`kept_entries`'s test (the diagonal, or above ``drop_tol``

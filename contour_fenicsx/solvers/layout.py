@@ -12,7 +12,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import dolfinx
 import numpy as np
+from mpi4py import MPI
 
 
 class BlockLayout:
@@ -32,8 +34,6 @@ class BlockLayout:
     """
 
     def __init__(self, spaces: Sequence) -> None:
-        from mpi4py import MPI
-
         self.spaces = list(spaces)
         comm = self.spaces[0].mesh.comm
         owned = []
@@ -61,8 +61,6 @@ class BlockLayout:
             ).astype(np.int32)
             self.local_index.append(loc)
             # global index: owned ones are known here; ghosts come from owners
-            import dolfinx
-
             f = dolfinx.fem.Function(V)
             f.x.array[: owned[k]] = rank_offset + owned_offsets[k] + np.arange(owned[k])
             f.x.scatter_forward()

@@ -15,13 +15,20 @@ from collections.abc import Sequence
 
 import dolfinx.fem.petsc
 import numpy as np
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from contour_fenicsx.solvers._sparsity_kernels import gather_kept, kept_entries
+from contour_fenicsx.solvers.layout import BlockLayout
+
+#: Compiled block Jacobian forms, as for ``dolfinx.fem.petsc.create_matrix`` (``None`` blocks allowed).
+BlockForms = Sequence[Sequence[dolfinx.fem.Form]]
+#: Global (rows, cols) index pairs.
+Pairs = tuple[np.ndarray, np.ndarray]
 
 
 def sorted_unique(a: np.ndarray) -> np.ndarray:
-    """Sorted unique values (``np.unique`` hashes int64 in numpy 2.5, ~15x slower than sorting)."""
+    """Sorted unique values, by sorting (``np.unique`` hashes int64, which is slower)."""
     a = np.sort(np.asarray(a), kind="stable")
     if len(a) == 0:
         return a
@@ -31,7 +38,7 @@ def sorted_unique(a: np.ndarray) -> np.ndarray:
     return a[keep]
 
 
-def _exchange_to_owners(comm, rows: np.ndarray, cols: np.ndarray, ranges: np.ndarray):
+def _exchange_to_owners(comm: MPI.Comm, rows: np.ndarray, cols: np.ndarray, ranges: np.ndarray) -> Pairs:
     """Send (row, col) pairs to the ranks that own the rows."""
     if comm.size == 1:
         return rows, cols
@@ -43,8 +50,6 @@ def _exchange_to_owners(comm, rows: np.ndarray, cols: np.ndarray, ranges: np.nda
     comm.Alltoall(counts, recv_counts)
     sdispl = np.concatenate([[0], np.cumsum(counts)[:-1]])
     rdispl = np.concatenate([[0], np.cumsum(recv_counts)[:-1]])
-    from mpi4py import MPI
-
     out = []
     for arr in (rows, cols):
         recv = np.empty(int(recv_counts.sum()), dtype=np.int64)
@@ -70,7 +75,7 @@ class ExtendedPattern:
         layout: The :class:`BlockLayout` of the unknowns.
     """
 
-    def __init__(self, J_forms: Sequence[Sequence[object]], layout) -> None:
+    def __init__(self, J_forms: BlockForms, layout: BlockLayout) -> None:
         A0 = dolfinx.fem.petsc.create_matrix(J_forms, kind="mpi")
         self.comm = A0.getComm().tompi4py()
         self._petsc_comm = A0.getComm()
@@ -81,7 +86,7 @@ class ExtendedPattern:
         self.col_sizes = (A0.getLocalSize()[1], A0.getSize()[1])
         # PETSc squeezes preallocated but unset entries out at assembly: insert the
         # forms' element matrices (explicit zeros are kept) so the pattern survives.
-        dolfinx.fem.petsc.assemble_matrix(A0, J_forms)
+        dolfinx.fem.petsc.assemble_matrix(A0, J_forms)  # type: ignore[arg-type]  # singledispatch: into A0
         A0.assemble()
         indptr, indices, _ = A0.getValuesCSR()
         lrows = np.repeat(np.arange(self.n_local, dtype=np.int64), np.diff(indptr))
@@ -89,7 +94,7 @@ class ExtendedPattern:
         self.lgmap = A0.getLGMap()
         A0.destroy()
 
-    def _owned_keys(self, extra: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    def _owned_keys(self, extra: Sequence[Pairs]) -> np.ndarray:
         """Sorted unique keys ``local row * N + column`` of the pairs in ``extra`` that this rank owns (collective)."""
         er = np.concatenate([np.asarray(r, dtype=np.int64) for r, _ in extra]) if extra else np.zeros(0, np.int64)
         ec = np.concatenate([np.asarray(c, dtype=np.int64) for _, c in extra]) if extra else np.zeros(0, np.int64)
@@ -105,54 +110,50 @@ class ExtendedPattern:
         is_new[inside] = key[pos[inside]] != ek[inside]
         return np.insert(key, pos[is_new], ek[is_new])
 
-    def _csr(self, extra: Sequence[tuple[np.ndarray, np.ndarray]]):
+    def _csr(self, extra: Sequence[Pairs]) -> tuple[np.ndarray, np.ndarray]:
         self._key = self._merge(self.fe_keys, self._owned_keys(extra))
         return self._csr_of_keys()
 
-    def _csr_of_keys(self):
+    def _csr_of_keys(self) -> tuple[np.ndarray, np.ndarray]:
         key = self._key
         col = (key % self.N).astype(PETSc.IntType)
         indptr = np.zeros(self.n_local + 1, dtype=np.int64)
         indptr[1:] = np.cumsum(np.bincount(key // self.N, minlength=self.n_local))
         return indptr.astype(PETSc.IntType), col
 
-    def create(self, extra: Sequence[tuple[np.ndarray, np.ndarray]]) -> PETSc.Mat:
+    def create(self, extra: Sequence[Pairs]) -> PETSc.Mat:
         """A new zeroed matrix with the FE pattern plus ``extra`` (global (rows, cols))."""
         indptr, col = self._csr(extra)
         A = PETSc.Mat().createAIJ(
             size=((self.n_local, self.N), self.col_sizes),
-            csr=(indptr, col, np.zeros(len(col), dtype=PETSc.ScalarType)),
+            csr=(indptr, col, np.zeros(len(col), dtype=PETSc.ScalarType)),  # type: ignore[arg-type]  # stubs: arrays
             comm=self._petsc_comm,
         )
         A.setLGMap(*self.lgmap)
-        A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+        A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)  # type: ignore[arg-type]  # stubs: enums are int
         A.assemble()
         return A
 
-    def update(self, A: PETSc.Mat, extra: Sequence[tuple[np.ndarray, np.ndarray]]) -> None:
+    def update(self, A: PETSc.Mat, extra: Sequence[Pairs]) -> None:
         """Re-preallocate ``A`` in place with the FE pattern plus ``extra`` (values zeroed)."""
         indptr, col = self._csr(extra)
-        A.setPreallocationCSR((indptr, col))
-        A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+        A.setPreallocationCSR((indptr, col))  # type: ignore[arg-type]  # stubs: arrays
+        A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)  # type: ignore[arg-type]  # stubs: enums are int
 
-    def grow(self, A: PETSc.Mat, added: Sequence[tuple[np.ndarray, np.ndarray]]) -> None:
+    def grow(self, A: PETSc.Mat, added: Sequence[Pairs]) -> None:
         """Re-preallocate ``A`` (made by :meth:`create` or :meth:`update`) with the pairs ``added`` as well.
 
         The same pattern as :meth:`update` with the old extra pairs and ``added`` together, without sorting
         the old ones again: a contact pattern that grows by a few pairs at a time costs a merge instead of
-        a sort of all its entries (measured on the 2 x 72 device, 10.3e6 entries: 2 s per update).
+        a sort of all its entries.
         """
         self._key = self._merge(self._key, self._owned_keys(added))
         indptr, col = self._csr_of_keys()
-        A.setPreallocationCSR((indptr, col))
-        A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+        A.setPreallocationCSR((indptr, col))  # type: ignore[arg-type]  # stubs: arrays
+        A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)  # type: ignore[arg-type]  # stubs: enums are int
 
 
-def create_extended_matrix(
-    J_forms: Sequence[Sequence[object]],
-    layout,
-    extra: Sequence[tuple[np.ndarray, np.ndarray]],
-) -> PETSc.Mat:
+def create_extended_matrix(J_forms: BlockForms, layout: BlockLayout, extra: Sequence[Pairs]) -> PETSc.Mat:
     """Create an AIJ matrix with the FE pattern of ``J_forms`` plus ``extra``.
 
     Args:
@@ -182,10 +183,6 @@ class NonzeroCopy:
     when such an entry appears outside it, and at the first update after
     :meth:`restart`.
 
-    Measured on the Jacobian of the Case I blooming (2 x 12 wires, 17642 dofs,
-    798220 entries, 473909 of them nonzero): MUMPS's numeric factorization
-    took 0.09 s instead of 0.30-0.40 s, with 4.2e8 flops instead of 3.4e9.
-
     Args:
         comm: The matrix's communicator (rebuild decisions are collective).
         drop_tol: Entries at most this fraction of their row's largest are
@@ -195,7 +192,7 @@ class NonzeroCopy:
             the entries kept now, a rebuild starts afresh from those.
     """
 
-    def __init__(self, comm, *, drop_tol: float = 1e-14, grow_limit: float = 1.25) -> None:
+    def __init__(self, comm: MPI.Comm, *, drop_tol: float = 1e-14, grow_limit: float = 1.25) -> None:
         if not (0.0 <= drop_tol < 1e-6):
             raise ValueError(f"drop_tol must lie in [0, 1e-6), got {drop_tol!r}")
         if not grow_limit >= 1.0:
@@ -204,8 +201,11 @@ class NonzeroCopy:
         self.drop_tol = float(drop_tol)
         self.grow_limit = float(grow_limit)
         self.P: PETSc.Mat | None = None
-        self._source = None  # (indptr, indices) of the source pattern the masks refer to
+        self._source: Pairs | None = None  # (indptr, indices) of the source pattern the masks refer to
         self._keep: np.ndarray | None = None
+        self._values: np.ndarray = np.zeros(0)  # the kept entries' values, in the order of P's COO pattern
+        self._rows: np.ndarray = np.zeros(0, dtype=np.int64)  # local row of each entry of the source
+        self._diag: np.ndarray = np.zeros(0, dtype=bool)  # whether each entry of the source is diagonal
         self.rebuilds = 0
 
     def invalidate(self) -> None:
@@ -239,8 +239,7 @@ class NonzeroCopy:
         last update while its row pointers are: whoever re-preallocates ``A`` calls
         :meth:`invalidate` (a grown pattern changes the row pointers anyway).
         """
-        from mpi4py import MPI
-
+        assert self.P is not None, "create_like() first"
         indptr, indices, data = A.getValuesCSR()
         n_rows = len(indptr) - 1
         same_source = (self._source is not None and len(self._source[1]) == len(indices)
@@ -253,7 +252,7 @@ class NonzeroCopy:
         outside = (self._keep is None
                    or gather_kept(indptr, data, self._diag, self.drop_tol, self._keep, self._values))
         if not self.comm.allreduce(bool(outside), op=MPI.LOR):
-            self.P.setValuesCOO(self._values, addv=PETSc.InsertMode.INSERT_VALUES)
+            self.P.setValuesCOO(self._values, addv=PETSc.InsertMode.INSERT_VALUES)  # type: ignore[arg-type]  # stubs: arrays, enums
             return False
         kept = kept_entries(indptr, data, self._diag, self.drop_tol)
         keep = kept if self._keep is None else (kept | self._keep)
@@ -262,9 +261,9 @@ class NonzeroCopy:
         self._keep = keep
         take = np.flatnonzero(keep)
         rows = (self._rows[take] + A.getOwnershipRange()[0]).astype(PETSc.IntType)
-        self.P.setPreallocationCOO(rows, indices[take].astype(PETSc.IntType))
+        self.P.setPreallocationCOO(rows, indices[take].astype(PETSc.IntType))  # type: ignore[arg-type]  # stubs: arrays
         self._values = data[take]
-        self.P.setValuesCOO(self._values, addv=PETSc.InsertMode.INSERT_VALUES)
+        self.P.setValuesCOO(self._values, addv=PETSc.InsertMode.INSERT_VALUES)  # type: ignore[arg-type]  # stubs: arrays, enums
         self.rebuilds += 1
         return True
 

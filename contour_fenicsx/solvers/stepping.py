@@ -17,7 +17,7 @@ from typing import Any, Protocol
 
 from contour_fenicsx.errors import ConvergenceError, InputError
 from contour_fenicsx.log import get_logger
-from contour_fenicsx.solvers.nonlinear import SolveReport
+from contour_fenicsx.solvers.options import SolveReport
 
 
 class Steppable(Protocol):
