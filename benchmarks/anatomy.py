@@ -24,7 +24,13 @@ import tempfile
 import time
 from pathlib import Path
 
+import gmsh
 from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
+
+from contour_fenicsx.anatomy import load_anatomy, save_anatomy
+from contour_fenicsx.io.surfaces import write_surface
+from contour_fenicsx.meshes import anatomy as gen
+from contour_fenicsx.meshes.surface_import import ImportOptions, NeckPlane, import_surface
 
 
 def _min_time(fn, repeat: int):
@@ -37,13 +43,6 @@ def _min_time(fn, repeat: int):
 
 
 def main(argv=None) -> dict:
-    import gmsh
-
-    from contour_fenicsx.anatomy import load_anatomy, save_anatomy
-    from contour_fenicsx.io.surfaces import write_surface
-    from contour_fenicsx.meshes import anatomy as gen
-    from contour_fenicsx.meshes.surface_import import ImportOptions, NeckPlane, import_surface
-
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "anatomy.json"))

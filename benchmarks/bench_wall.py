@@ -40,6 +40,13 @@ import time
 from pathlib import Path
 
 from _provenance import git_commit  # benchmarks/_provenance.py (scripts run from this folder)
+from mpi4py import MPI
+
+from contour_fenicsx.anatomy import get_anatomy, wall_mesh
+from contour_fenicsx.solvers import NonlinearSolver, SolverOptions
+from contour_fenicsx.wall.model import WallModel, WallOptions
+from contour_fenicsx.wall.surfaces import sphere_on_tube
+from contour_fenicsx.wall.verification import plate_deflection
 
 FORMULATIONS = {
     "hhj-p1": {"degree": 1, "bending": "hhj"},
@@ -113,10 +120,6 @@ def time_iteration(model, solver, repeat: int) -> dict:
 
 def case_mesh(case: str):
     """The bundled anatomy ``case`` at its default resolution, as a wall mesh."""
-    from mpi4py import MPI
-
-    from contour_fenicsx.anatomy import get_anatomy, wall_mesh
-
     comm = MPI.COMM_WORLD
     an = get_anatomy(case, comm=comm)
     return wall_mesh(an if comm.rank == 0 else None, comm)
@@ -124,12 +127,6 @@ def case_mesh(case: str):
 
 def vessel_row(target: int | str, repeat: int, formulation: str = "hhj-p1", *, jit_dir: str | None = None) -> dict:
     """Cost row on the sphere-on-tube with about ``target`` triangles, or on bundled case ``target``."""
-    from mpi4py import MPI
-
-    from contour_fenicsx.solvers import NonlinearSolver, SolverOptions
-    from contour_fenicsx.wall.model import WallModel, WallOptions
-    from contour_fenicsx.wall.surfaces import sphere_on_tube
-
     comm = MPI.COMM_WORLD
     t = _clock()
     if isinstance(target, str):
@@ -182,10 +179,6 @@ def vessel_row(target: int | str, repeat: int, formulation: str = "hhj-p1", *, j
 
 
 def plate_errors(formulation: str, ns=(4, 8, 16)) -> dict:
-    from mpi4py import MPI
-
-    from contour_fenicsx.wall.verification import plate_deflection
-
     f = FORMULATIONS[formulation]
     errs = []
     for n in ns:

@@ -18,25 +18,27 @@ from pathlib import Path
 
 import numpy as np
 
-from contour_fenicsx.meshes import braid as b
+from contour_fenicsx.meshes import braid_laws as laws
+from contour_fenicsx.meshes.braid_params import BraidParameters
+from contour_fenicsx.meshes.braid_wires import braid_geometry, crossing_intervals
 
 
 def _base_shape(ratio: float) -> dict:
     """Width and height of the base curve (eqs. 1-3) for A_r / R = ratio, in units of R."""
-    p = b.BraidParameters(radial_amplitude_ratio=ratio)
+    p = BraidParameters(radial_amplitude_ratio=ratio)
     law = dict(p.law(0), R=1.0, A_r=ratio)
-    c = b.base_centerline(np.linspace(0.0, 0.5, 20001), phase=0.0, **law)
+    c = laws.base_centerline(np.linspace(0.0, 0.5, 20001), phase=0.0, **law)
     width = 2.0 * float(np.max(np.hypot(c[:, 0], c[:, 2])))
     height = float(c[:, 1].max() - c[:, 1].min())
     return {"width_over_R": width, "height_over_R": height, "width_over_height": width / height}
 
 
 def main() -> None:
-    p = b.BraidParameters()
+    p = BraidParameters()
     N = p.wires_per_layer
-    g = b.braid_geometry(p)
-    bare = b.braid_geometry(b.BraidParameters(over_under=False, weave_amplitude_mm=0.0))
-    info = b.crossing_intervals(p, 0)
+    g = braid_geometry(p)
+    bare = braid_geometry(BraidParameters(over_under=False, weave_amplitude_mm=0.0))
+    info = crossing_intervals(p, 0)
     deg = np.degrees
     zones = p.zones
     outside = (info["theta1"] > zones["proximal_half_angle"]) & (info["theta0"] < math.pi - zones["distal_half_angle"])
@@ -45,12 +47,12 @@ def main() -> None:
     th_mid = deg(0.5 * (info["theta0"] + info["theta1"]))
     f = np.linspace(1e-6, 0.5 - 1e-6, 20001)
     law = p.law(0)
-    c = b.base_centerline(f, phase=0.0, **law)
-    n = b.surface_normal(f, phase=0.0, **law)
+    c = laws.base_centerline(f, phase=0.0, **law)
+    n = laws.surface_normal(f, phase=0.0, **law)
     cos_rn = np.einsum("ij,ij->i", c / np.linalg.norm(c, axis=1, keepdims=True), n)
-    th = deg(b.polar_angle(f))
+    th = deg(laws.polar_angle(f))
     out = (th >= p.proximal_zone_half_angle_deg) & (th <= 180.0 - p.distal_zone_half_angle_deg)
-    gf = b._reparametrization(f, phase=0.0, law=law, weave=p.weave(), zones=zones)
+    gf = laws.reparametrization(f, phase=0.0, law=law, weave=p.weave(), zones=zones)
     shift_intervals = np.abs(gf - f) * 2 * N
     rho = np.hypot(g.x[:, 0], g.x[:, 2])
     facts = {

@@ -7,6 +7,8 @@ non-zero exit status; library users catch them as ordinary exceptions.
 
 from __future__ import annotations
 
+import math
+
 
 class ContourError(Exception):
     """Base class of the errors this package raises on purpose."""
@@ -56,8 +58,6 @@ def require(condition: bool, message: str) -> None:
 
 def require_positive(name: str, value: float, *, unit: str = "") -> None:
     """Raise :class:`InputError` unless ``value`` is a finite number > 0."""
-    import math
-
     try:
         ok = math.isfinite(float(value)) and float(value) > 0.0
     except (TypeError, ValueError):

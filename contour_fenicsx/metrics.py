@@ -36,6 +36,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from contour_fenicsx.errors import InputError
 
@@ -112,8 +113,6 @@ def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.n
 
 def distance_to_segments(points: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarray) -> np.ndarray:
     """Distance from each point to the nearest of the segments ``seg_a[k] -> seg_b[k]``."""
-    from scipy.spatial import cKDTree
-
     pts = np.asarray(points, dtype=float)
     a = np.asarray(seg_a, dtype=float)
     b = np.asarray(seg_b, dtype=float)
@@ -190,10 +189,10 @@ def segment_segment_distance(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2:
     """Distance between the segments ``p1[k] -> q1[k]`` and ``p2[k] -> q2[k]`` (each (m, 3)), for each k.
 
     The contact search's closest-point kernel
-    (``contact._kernels.segment_segment_closest``): robust for parallel
+    (``segment_segment_closest`` of the contact kernels): robust for parallel
     segments; a segment of zero length is a point.
     """
-    from contour_fenicsx.contact._kernels import segment_segment_distances
+    from contour_fenicsx.contact._kernels import segment_segment_distances  # lazy: contact loads numba and dolfinx
 
     return segment_segment_distances(_rows3(p1), _rows3(q1), _rows3(p2), _rows3(q2))
 
@@ -204,9 +203,9 @@ def segment_triangle_distance(a: np.ndarray, b: np.ndarray, triangles: np.ndarra
     Zero where the segment crosses the triangle; else the nearest of its two
     end points to the triangle and of the segment to the triangle's three
     edges (the contact search's exact kernel,
-    ``contact._kernels._segment_triangle_dist2``).
+    ``_segment_triangle_dist2`` of the contact kernels).
     """
-    from contour_fenicsx.contact._kernels import segment_triangle_distances
+    from contour_fenicsx.contact._kernels import segment_triangle_distances  # lazy: contact loads numba and dolfinx
 
     t = np.ascontiguousarray(np.asarray(triangles, dtype=float).reshape(-1, 3, 3))
     return segment_triangle_distances(_rows3(a), _rows3(b), t)
@@ -225,7 +224,8 @@ def rim_gaps(
 
     Args:
         rim_points: (n, 3) rim on the wall mid-surface (deformed), mm.
-        seg_a, seg_b: End points of the device's wire segments (deformed), mm.
+        seg_a: First end points of the device's wire segments (deformed), mm.
+        seg_b: Their second end points, mm.
         wire_radius_mm: Wire radius.
         wall_thickness_mm: Wall thickness (the rim is on the mid-surface).
         patches: Per rim point, the (k, 3, 3) corner coordinates of the wall
@@ -244,8 +244,6 @@ def rim_gaps(
         return d_point - offset
     if len(patches) != len(pts):
         raise InputError(f"patches must have one entry per rim point ({len(pts)}), got {len(patches)}")
-    from scipy.spatial import cKDTree
-
     a = np.asarray(seg_a, dtype=float)
     b = np.asarray(seg_b, dtype=float)
     if len(a) == 0:

@@ -76,7 +76,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from contour_fenicsx.errors import InputError
-from contour_fenicsx.meshes.braid import AXIS, TWO_PI, BraidGeometry, wire_points
+from contour_fenicsx.meshes.braid_laws import AXIS, TWO_PI
+from contour_fenicsx.meshes.braid_wires import BraidGeometry, wire_points
 
 #: Unit vectors spanning the plane normal to the braid axis (``+y``): the azimuth of eq. 1 is measured in it.
 _E1 = np.array([1.0, 0.0, 0.0])

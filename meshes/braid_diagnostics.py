@@ -27,6 +27,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
+
+from contour_fenicsx.meshes.braid_wires import BraidGeometry, theoretical_crossings
 
 #: Tolerance of the half-open intersection rule (fraction of a segment).
 _HALF_OPEN_TOL = 1e-9
@@ -34,7 +37,8 @@ _HALF_OPEN_TOL = 1e-9
 _POLE_MEETING_RAD = 1e-6
 
 
-def segment_distance(p0, p1, q0, q1):
+def segment_distance(p0: npt.ArrayLike, p1: npt.ArrayLike, q0: npt.ArrayLike,
+                     q1: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Closest distance between segments ``p0-p1`` and ``q0-q1`` (vectorized).
 
     Arrays of shape ``(n, 3)``. Returns ``(distance, s, t)``: the closest
@@ -62,14 +66,15 @@ def segment_distance(p0, p1, q0, q1):
 
 def _pairs_within(midpoints: np.ndarray, radius: float) -> np.ndarray:
     """Index pairs ``(i, j)``, i < j, of midpoints closer than ``radius``."""
-    from scipy.spatial import cKDTree
+    from scipy.spatial import cKDTree  # lazy: scipy.spatial is slow to import; only this search needs it
 
     if midpoints.shape[0] < 2:
         return np.zeros((0, 2), dtype=np.int64)
     return cKDTree(midpoints).query_pairs(radius, output_type="ndarray").astype(np.int64)
 
 
-def projected_crossings(a0, a1, b0, b1):
+def projected_crossings(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray,
+                        b1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Which segment pairs cross in radial projection (unit vectors ``(n, 3)``).
 
     Returns ``(crosses, lam)``: a boolean mask and the position of the
@@ -122,7 +127,8 @@ class BraidDiagnostics:
         return d
 
 
-def polylines(geometry, *, with_midpoints: bool = False):
+def polylines(geometry: BraidGeometry, *,
+              with_midpoints: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Segments of the discretized wires: ``(start, end, wire, position-in-wire)``.
 
     With ``with_midpoints`` every cell becomes two segments through its P2
@@ -142,10 +148,8 @@ def polylines(geometry, *, with_midpoints: bool = False):
     return start, end, wire.astype(np.int64), pos
 
 
-def braid_diagnostics(geometry, *, with_midpoints: bool = False) -> BraidDiagnostics:
-    """Crossings, clearance and lengths of a :class:`~contour_fenicsx.meshes.braid.BraidGeometry`."""
-    from contour_fenicsx.meshes.braid import theoretical_crossings
-
+def braid_diagnostics(geometry: BraidGeometry, *, with_midpoints: bool = False) -> BraidDiagnostics:
+    """Crossings, clearance and lengths of a :class:`~contour_fenicsx.meshes.braid_wires.BraidGeometry`."""
     p = geometry.params
     d = p.wire_diameter_mm
     N = p.wires_per_layer
@@ -165,7 +169,10 @@ def braid_diagnostics(geometry, *, with_midpoints: bool = False) -> BraidDiagnos
     ub = end - geometry.centre
     ub /= np.linalg.norm(ub, axis=1, keepdims=True)
     max_chord = float(np.max(np.linalg.norm(ub - ua, axis=1)))
-    cross_wires, cross_theta, cross_dist, per_layer = [], [], [], []
+    wires_l: list[np.ndarray] = []
+    theta_l: list[np.ndarray] = []
+    dist_l: list[np.ndarray] = []
+    per_layer: list[dict[str, int]] = []
     for l in range(p.layers):
         idx = np.flatnonzero(layer == l)
         pairs = idx[_pairs_within(0.5 * (ua[idx] + ub[idx]), max_chord * (1 + 1e-9))]
@@ -182,12 +189,12 @@ def braid_diagnostics(geometry, *, with_midpoints: bool = False) -> BraidDiagnos
         dist = _local_min_distance(i, j, start, end, wire, pos, seg_of)
         per_layer.append({"outside_pole_zones": int(np.sum(~inside)), "inside_pole_zones": int(np.sum(inside)),
                           "total": int(i.size)})
-        cross_wires.append(np.stack([wire[i], wire[j]], axis=1))
-        cross_theta.append(th)
-        cross_dist.append(dist)
-    cross_wires = np.concatenate(cross_wires) if cross_wires else np.zeros((0, 2), np.int64)
-    cross_theta = np.concatenate(cross_theta)
-    cross_dist = np.concatenate(cross_dist)
+        wires_l.append(np.stack([wire[i], wire[j]], axis=1))
+        theta_l.append(th)
+        dist_l.append(dist)
+    cross_wires = np.concatenate(wires_l) if wires_l else np.zeros((0, 2), np.int64)
+    cross_theta = np.concatenate(theta_l)
+    cross_dist = np.concatenate(dist_l)
     outside = (cross_theta >= a_p) & (cross_theta <= math.pi - a_d)
 
     # -- clearance outside the pole zones (3D) ----------------------------
@@ -238,7 +245,7 @@ def braid_diagnostics(geometry, *, with_midpoints: bool = False) -> BraidDiagnos
     )
 
 
-def _element_lengths(geometry) -> dict[str, float]:
+def _element_lengths(geometry: BraidGeometry) -> dict[str, float]:
     L = np.linalg.norm(geometry.x[geometry.cells[:, 1]] - geometry.x[geometry.cells[:, 0]], axis=1)
     return {"min": float(L.min()), "mean": float(L.mean()), "max": float(L.max())}
 

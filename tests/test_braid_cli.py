@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from contour_fenicsx.meshes import braid as b
+from contour_fenicsx.meshes.braid_params import BraidParameters
+from contour_fenicsx.meshes.braid_wires import braid_geometry
 
 EXE = Path(sys.executable).with_name("contour-fenicsx")
 KEYS = ("n_wires", "n_cells", "n_vertices", "total_wire_length_mm", "wire_length_mm", "min_clearance_mm",
@@ -78,7 +79,7 @@ def test_braid_command_in_process_on_comm_world(comm, shared_tmp, capfd):
     s = json.loads((out / "braid.json").read_text())
     if comm.rank == 0:
         assert json.loads(captured.out) == s
-    ref = b.braid_geometry(b.BraidParameters(wires_per_layer=6))
+    ref = braid_geometry(BraidParameters(wires_per_layer=6))
     chords = ((ref.x[ref.cells[:, 1]] - ref.x[ref.cells[:, 0]]) ** 2).sum(axis=1) ** 0.5
     assert s["n_processes"] == comm.size
     assert s["n_cells"] == ref.n_cells and s["n_vertices"] == ref.n_vertices

@@ -7,28 +7,31 @@ import math
 import numpy as np
 import pytest
 
-from contour_fenicsx.meshes import braid as b
+from contour_fenicsx.meshes import braid_laws as laws
 from contour_fenicsx.meshes.braid_diagnostics import braid_diagnostics, segment_distance
+from contour_fenicsx.meshes.braid_params import BraidParameters
+from contour_fenicsx.meshes.braid_wires import braid_geometry, theoretical_crossings
+from contour_fenicsx.meshes.transform import RigidTransform
 from contour_fenicsx.tags import DISTAL_POLE, HUB, PROXIMAL_POLE
 
 
 @pytest.fixture(scope="module")
 def full():
     """The default 2 x 72 device and its diagnostics (about 3 s)."""
-    g = b.braid_geometry(b.BraidParameters())
+    g = braid_geometry(BraidParameters())
     return g, braid_diagnostics(g)
 
 
 @pytest.fixture(scope="module")
 def small():
-    g = b.braid_geometry(b.BraidParameters(wires_per_layer=8))
+    g = braid_geometry(BraidParameters(wires_per_layer=8))
     return g, braid_diagnostics(g)
 
 
 def test_full_device_crossings_outside_the_pole_zones_match_theory(full):
     g, d = full
     N = 72
-    theory = b.theoretical_crossings(g.params)
+    theory = theoretical_crossings(g.params)
     assert theory["per_layer"] == N * (N - 1) == 5112
     for layer in d.crossings_per_layer:
         assert layer["outside_pole_zones"] == theory["outside_pole_zones"]
@@ -42,7 +45,7 @@ def test_full_device_crossings_outside_the_pole_zones_match_theory(full):
 
 def test_small_braid_finds_all_n_times_n_minus_one_crossings(small):
     g, d = small
-    theory = b.theoretical_crossings(g.params)
+    theory = theoretical_crossings(g.params)
     for layer in d.crossings_per_layer:
         assert layer["total"] == 8 * 7
         assert layer["outside_pole_zones"] == theory["outside_pole_zones"]
@@ -61,11 +64,11 @@ def test_default_device_keeps_the_clearance_on_the_discretized_wires(full):
 
 
 def test_without_the_over_under_offset_crossing_wires_intersect():
-    p = b.BraidParameters(wires_per_layer=12, over_under=False)
-    d = braid_diagnostics(b.braid_geometry(p))
+    p = BraidParameters(wires_per_layer=12, over_under=False)
+    d = braid_diagnostics(braid_geometry(p))
     assert d.min_clearance_mm < 0.0
     assert d.min_crossing_distance_mm < 1e-3 * p.wire_diameter_mm
-    assert d.n_interpenetrating_crossings == 2 * b.theoretical_crossings(p)["outside_pole_zones"]
+    assert d.n_interpenetrating_crossings == 2 * theoretical_crossings(p)["outside_pole_zones"]
 
 
 def test_poles_hub_ends_and_tags(small):
@@ -98,11 +101,11 @@ def test_nodes_sit_on_every_crossing_outside_the_pole_zones(small):
     z = p.zones
     k = np.arange(1, 2 * N)
     gc = k / (2.0 * N)
-    th = b.polar_angle(gc)
+    th = laws.polar_angle(gc)
     outside = (th >= z["proximal_half_angle"]) & (th <= math.pi - z["distal_half_angle"])
     for w in (0, 5, N + 3):
         sl = slice(g.vertex_offsets[w], g.vertex_offsets[w + 1])
-        gv = b._reparametrization(g.f[sl], phase=float(p.wire_phase(w)), law=p.law(w // N), weave=p.weave(),
+        gv = laws.reparametrization(g.f[sl], phase=float(p.wire_phase(w)), law=p.law(w // N), weave=p.weave(),
                                   zones=z)
         gap = np.min(np.abs(gv[None, :] - gc[outside, None]), axis=1)
         assert np.all(gap < 1e-12)
@@ -114,11 +117,11 @@ def test_nodes_sit_on_every_crossing_outside_the_pole_zones(small):
 
 @pytest.mark.parametrize("weave", [0.0, 0.03])
 def test_n_fold_symmetry_about_the_axis(weave):
-    p = b.BraidParameters(wires_per_layer=8, weave_amplitude_mm=weave)
-    g = b.braid_geometry(p)
+    p = BraidParameters(wires_per_layer=8, weave_amplitude_mm=weave)
+    g = braid_geometry(p)
     N = p.wires_per_layer
     # psi -> psi + 2 pi / N is a rotation by -2 pi / N about +y (right-handed)
-    T = b.RigidTransform.about_axis(b.AXIS, -2 * math.pi / N)
+    T = RigidTransform.about_axis(laws.AXIS, -2 * math.pi / N)
     off = g.vertex_offsets
     tol = 1e-12 if weave == 0.0 else 0.01 * p.wire_diameter_mm  # the weave shift is O(kappa A_w^2) off
     for layer in range(p.layers):
@@ -140,8 +143,8 @@ def test_reference_normals_and_tangents(small):
 
 
 def test_uniform_placement():
-    p = b.BraidParameters(wires_per_layer=8, elements_per_wire=40)
-    g = b.braid_geometry(p)
+    p = BraidParameters(wires_per_layer=8, elements_per_wire=40)
+    g = braid_geometry(p)
     assert g.n_cells == 40 * p.n_wires and p.node_placement == "uniform"
     L = np.linalg.norm(g.x[g.cells[:, 1]] - g.x[g.cells[:, 0]], axis=1).reshape(p.n_wires, 40)
     assert np.all(L.max(axis=1) / L.min(axis=1) < 1.1)
@@ -150,7 +153,7 @@ def test_uniform_placement():
 
 def test_rigid_transform_of_the_geometry(small):
     g, _ = small
-    T = b.RigidTransform.aligning(b.AXIS, [0.0, 0.0, 1.0], translation=[10.0, -2.0, 3.0])
+    T = RigidTransform.aligning(laws.AXIS, [0.0, 0.0, 1.0], translation=[10.0, -2.0, 3.0])
     h = g.transformed(T)
     np.testing.assert_allclose(h.axis, [0.0, 0.0, 1.0], atol=1e-15)
     np.testing.assert_allclose(h.centre, [10.0, -2.0, 3.0])

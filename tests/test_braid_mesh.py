@@ -8,21 +8,25 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from contour_fenicsx.meshes import braid as b
+from contour_fenicsx.meshes import braid_laws as laws
+from contour_fenicsx.meshes.braid import build_braid_mesh
+from contour_fenicsx.meshes.braid_params import BraidParameters
+from contour_fenicsx.meshes.braid_wires import braid_geometry
+from contour_fenicsx.meshes.transform import RigidTransform
 from contour_fenicsx.tags import DISTAL_POLE, HUB, PROXIMAL_POLE
 
-PARAMS = b.BraidParameters(wires_per_layer=8)
+PARAMS = BraidParameters(wires_per_layer=8)
 
 
 @pytest.fixture(scope="module")
 def reference():
     """The numpy geometry (same on every rank: computed redundantly, not distributed)."""
-    return b.braid_geometry(PARAMS)
+    return braid_geometry(PARAMS)
 
 
 @pytest.fixture(scope="module", params=[1, 2], ids=["P1", "P2"])
 def braid(request, comm):
-    return b.build_braid_mesh(PARAMS, comm=comm, coordinate_degree=request.param)
+    return build_braid_mesh(PARAMS, comm=comm, coordinate_degree=request.param)
 
 
 def _owned(msh, dim):
@@ -116,10 +120,10 @@ def test_cells_run_along_the_wire_and_normals_are_orthogonal(braid):
 
 @pytest.mark.mpi
 def test_rigid_transform_of_the_mesh(comm):
-    bm = b.build_braid_mesh(b.BraidParameters(wires_per_layer=4, layers=1), comm=comm)
+    bm = build_braid_mesh(BraidParameters(wires_per_layer=4, layers=1), comm=comm)
     s0 = bm.summary()
     n0 = bm.normals.x.array.reshape(-1, 3).copy()
-    T = b.RigidTransform.aligning(b.AXIS, [1.0, 0.0, 0.0], translation=[5.0, 6.0, 7.0])
+    T = RigidTransform.aligning(laws.AXIS, [1.0, 0.0, 0.0], translation=[5.0, 6.0, 7.0])
     bm.transform(T)
     s1 = bm.summary()
     assert s1["total_wire_length_mm"] == pytest.approx(s0["total_wire_length_mm"], rel=1e-12)
@@ -133,7 +137,7 @@ def test_rigid_transform_of_the_mesh(comm):
 @pytest.mark.mpi
 def test_merged_hub_is_one_vertex_shared_by_every_wire_end(comm, reference):
     """merge_hub=True: one HUB vertex at the mean proximal pole, 2 n_wires cells on it, nothing else changed."""
-    merged = b.build_braid_mesh(PARAMS, comm=comm, merge_hub=True, with_diagnostics=False)
+    merged = build_braid_mesh(PARAMS, comm=comm, merge_hub=True, with_diagnostics=False)
     msh = merged.mesh
     assert msh.topology.index_map(1).size_global == reference.n_cells
     assert msh.topology.index_map(0).size_global == reference.n_vertices - (2 * PARAMS.n_wires - 1)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from contour_fenicsx.cli import SUBCOMMANDS
 from contour_fenicsx.io import ResultDir, to_jsonable
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,11 +37,12 @@ def test_forms_and_meshes_are_installed_subpackages_and_import_order_is_safe():
     assert Path(meshes_file).parent == ROOT / "meshes"
 
 
-def test_cli_help_and_version():
+def test_cli_help_lists_every_subcommand_and_version():
+    # build_parser skips a subcommand whose module is missing: a renamed module must not vanish silently
     r = _run("--help")
     assert r.returncode == 0
-    for sub in ("verify", "deploy"):
-        assert sub in r.stdout
+    for sub in SUBCOMMANDS:
+        assert sub in r.stdout, sub
     r = _run("--version")
     assert r.returncode == 0 and "contour-fenicsx" in r.stdout
 

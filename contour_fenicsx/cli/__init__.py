@@ -27,6 +27,14 @@ import json
 import os
 import sys
 import traceback
+from typing import NoReturn
+
+from mpi4py import MPI
+
+from contour_fenicsx import __version__
+from contour_fenicsx.errors import ContourError, RunStopped
+from contour_fenicsx.io import ResultDir, to_jsonable
+from contour_fenicsx.log import configure
 
 PROG = "contour-fenicsx"
 
@@ -37,7 +45,7 @@ SUBCOMMANDS: tuple[str, ...] = ("braid", "anatomy", "verify", "deploy", "place")
 class _OneLineParser(argparse.ArgumentParser):
     """argparse parser whose usage errors are one line on stderr, exit 2."""
 
-    def error(self, message: str) -> None:  # noqa: D102
+    def error(self, message: str) -> NoReturn:  # noqa: D102
         sys.stderr.write(f"{self.prog}: error: {message} (see {self.prog} --help)\n")
         raise SystemExit(2)
 
@@ -63,8 +71,6 @@ def add_out_option(parser: argparse.ArgumentParser, *, required: bool = True) ->
 
 def build_parser() -> argparse.ArgumentParser:
     """The full parser with every available subcommand."""
-    from contour_fenicsx import __version__
-
     parser = _OneLineParser(
         prog=PROG,
         description="Contact-resolved deployment of the Contour intrasaccular braid in aneurysms (dolfinx).",
@@ -124,22 +130,13 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from contour_fenicsx.errors import ContourError, RunStopped
-    from contour_fenicsx.log import configure
-
     comm = None
     with _stdout_to_stderr() as real_stdout:
         try:
-            from mpi4py import MPI
-
-            import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
-
             comm = MPI.COMM_WORLD
             configure(verbose=getattr(args, "verbose", False), quiet=getattr(args, "quiet", False), rank=comm.rank)
             out = None
             if getattr(args, "out", None):
-                from contour_fenicsx.io import ResultDir
-
                 out = ResultDir(args.out, comm=comm)
             try:
                 result = args.handler(args, out=out, comm=comm)
@@ -175,8 +172,6 @@ def _run(args: argparse.Namespace) -> int:
             msg = f"internal error: {type(exc).__name__}: {exc}".splitlines()[0]
             return _fail(f"{msg} (rerun with --debug for the traceback)", 4, comm)
         if getattr(args, "json", False) and comm.rank == 0:
-            from contour_fenicsx.io import to_jsonable
-
             real_stdout.write(json.dumps(to_jsonable(result)) + "\n")
     return exit_code
 

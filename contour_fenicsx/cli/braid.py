@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
+
+from contour_fenicsx.cli import add_out_option, common_options
+from contour_fenicsx.log import get_logger
+from contour_fenicsx.meshes.braid import BraidParameters, build_braid_mesh
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``braid``."""
-    from contour_fenicsx.cli import add_out_option, common_options
-
     p = subparsers.add_parser(
         "braid",
         help="build the undeployed braid mesh (paper eqs. 1-5) with clearance and crossing diagnostics",
@@ -38,10 +41,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def parameters_from_args(args: argparse.Namespace, **overrides):
+def parameters_from_args(args: argparse.Namespace, **overrides: Any) -> BraidParameters:
     """:class:`BraidParameters` from the parsed options (validated: raises InputError)."""
-    from contour_fenicsx.meshes.braid import BraidParameters
-
     kw = dict(
         wires_per_layer=args.wires_per_layer,
         layers=args.layers,
@@ -55,11 +56,10 @@ def parameters_from_args(args: argparse.Namespace, **overrides):
     return BraidParameters(**kw)
 
 
-def build_and_write(params, *, out, comm, coordinate_degree: int = 1, render: bool = True) -> dict:
+def build_and_write(params: BraidParameters, *, out: Any, comm: Any, coordinate_degree: int = 1,
+                    render: bool = True) -> dict:
     """Build the braid mesh, write its files and ``braid.json`` into ``out``; return the summary."""
-    from contour_fenicsx.io.braid_output import write_braid_outputs
-    from contour_fenicsx.log import get_logger
-    from contour_fenicsx.meshes.braid import build_braid_mesh
+    from contour_fenicsx.io.braid_output import write_braid_outputs  # lazy: loads dolfinx.io; --help needs none
 
     log = get_logger("braid")
     log.info("braid: %d x %d wires, D = %g mm, d = %g mm, %s placement", params.layers, params.wires_per_layer,
@@ -74,7 +74,7 @@ def build_and_write(params, *, out, comm, coordinate_degree: int = 1, render: bo
     return summary
 
 
-def run(args: argparse.Namespace, *, out, comm) -> dict:
+def run(args: argparse.Namespace, *, out: Any, comm: Any) -> dict:
     """Validate the options, build the braid and write the results."""
     params = parameters_from_args(args)
     return build_and_write(params, out=out, comm=comm, coordinate_degree=args.coordinate_degree,

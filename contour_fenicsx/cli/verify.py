@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
+
+from contour_fenicsx.cli import add_out_option, common_options
+from contour_fenicsx.verify import load_cases
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``verify`` and one sub-parser per registered case."""
-    from contour_fenicsx.cli import add_out_option, common_options
-    from contour_fenicsx.verify import load_cases
-
     cases = load_cases()
     p = subparsers.add_parser(
         "verify",
@@ -36,7 +37,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def run(args: argparse.Namespace, *, out, comm) -> dict:
+def run(args: argparse.Namespace, *, out: Any, comm: Any) -> dict:
     """Run the chosen case with the parsed options."""
     case = args.case_obj
     kwargs = {opt.name: getattr(args, opt.name) for opt in case.options}

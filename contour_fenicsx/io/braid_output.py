@@ -17,8 +17,14 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
+import dolfinx.fem
+import dolfinx.io
 import numpy as np
+
+from contour_fenicsx.meshes.braid import BraidMesh
+from contour_fenicsx.meshes.braid_wires import BraidGeometry
 
 XDMF_NAME = "braid.xdmf"
 FIELDS_NAME = "braid_fields.bp"
@@ -26,11 +32,8 @@ TUBES_NAME = "braid_tubes.vtp"
 PNG_NAME = "braid.png"
 
 
-def write_braid_mesh_files(braid, directory: Path) -> list[str]:
+def write_braid_mesh_files(braid: BraidMesh, directory: Path) -> list[str]:
     """Write the XDMF mesh with tags and the VTX fields into ``directory`` (collective)."""
-    import dolfinx.fem
-    import dolfinx.io
-
     msh = braid.mesh
     directory = Path(directory)
     msh.topology.create_connectivity(0, 1)
@@ -50,7 +53,7 @@ def write_braid_mesh_files(braid, directory: Path) -> list[str]:
     return [XDMF_NAME, XDMF_NAME.replace(".xdmf", ".h5"), FIELDS_NAME]
 
 
-def _wire_polydata(geometry, keep: np.ndarray | None = None):
+def _wire_polydata(geometry: BraidGeometry, keep: np.ndarray | None = None) -> Any:
     """Pyvista PolyData with one polyline per run of kept vertices of each wire."""
     pv = _offscreen_pyvista()
 
@@ -71,24 +74,26 @@ def _wire_polydata(geometry, keep: np.ndarray | None = None):
     return poly
 
 
-def tube_surfaces(geometry, *, keep: np.ndarray | None = None, n_sides: int = 8):
+def tube_surfaces(geometry: BraidGeometry, *, keep: np.ndarray | None = None, n_sides: int = 8) -> Any:
     """The wires (or the runs of kept vertices) as tubes of the wire diameter (pyvista PolyData)."""
     radius = 0.5 * geometry.params.wire_diameter_mm
     return _wire_polydata(geometry, keep).tube(radius=radius, n_sides=n_sides, capping=False)
 
 
-def write_tube_vtp(geometry, path: Path) -> None:
+def write_tube_vtp(geometry: BraidGeometry, path: Path) -> None:
     """Write the tube surfaces as VTP (one process)."""
     tube_surfaces(geometry).save(str(path))
 
 
-def _offscreen_pyvista():
-    """Pyvista set up for off-screen rendering; without a display, VTK goes
-    straight to EGL instead of first trying (and warning about) X.
+def _offscreen_pyvista() -> Any:
+    """Pyvista set up for off-screen rendering.
+
+    Without a display, VTK goes straight to EGL instead of first trying (and
+    warning about) X.
     """
     if not os.environ.get("DISPLAY"):
         os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
-    import pyvista as pv
+    import pyvista as pv  # lazy: VTK is heavy and must see the window setting above first
 
     pv.OFF_SCREEN = True
     return pv
@@ -106,15 +111,16 @@ def _pyvista_image(meshes, *, position, focus, up, size=(800, 800)) -> np.ndarra
     return img
 
 
-def render_png(geometry, path: Path, *, summary: dict | None = None) -> None:
-    """Off-screen rendering of the braid (one process): side view, meridian
-    profile, view from the distal pole, close-up of the weave coloured by the
-    over/under offset.
+def render_png(geometry: BraidGeometry, path: Path, *, summary: dict | None = None) -> None:
+    """Off-screen rendering of the braid (one process).
+
+    Side view, meridian profile, view from the distal pole, close-up of the
+    weave coloured by the over/under offset.
     """
-    import matplotlib
+    import matplotlib  # lazy: heavy, and its backend must be chosen before pyplot loads
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: after the Agg backend is chosen
 
     p = geometry.params
     centre, axis = geometry.centre, geometry.axis
@@ -182,7 +188,7 @@ def render_png(geometry, path: Path, *, summary: dict | None = None) -> None:
     plt.close(fig)
 
 
-def write_braid_outputs(braid, out, *, render: bool = True, summary: dict | None = None) -> list[str]:
+def write_braid_outputs(braid: BraidMesh, out: Any, *, render: bool = True, summary: dict | None = None) -> list[str]:
     """All braid files into a :class:`~contour_fenicsx.io.ResultDir` (collective).
 
     Returns the file names written.
@@ -190,6 +196,7 @@ def write_braid_outputs(braid, out, *, render: bool = True, summary: dict | None
     directory = out.file(XDMF_NAME).parent
     names = write_braid_mesh_files(braid, directory)
     if braid.comm.rank == 0:
+        assert braid.geometry is not None  # rank 0 holds the numpy geometry
         write_tube_vtp(braid.geometry, directory / TUBES_NAME)
         if render:
             render_png(braid.geometry, directory / PNG_NAME, summary=summary)

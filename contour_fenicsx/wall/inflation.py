@@ -17,6 +17,7 @@ only exactly at the peak).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import cast
 
 import dolfinx
 import dolfinx.fem.petsc
@@ -105,7 +106,7 @@ class VolumeControl:
         for attempt in (0, 1):
             self._ksp.solve(self._R, self._a)
             self._ksp.solve(self._fv, self._b)
-            reason = self._ksp.getConvergedReason()
+            reason: int = self._ksp.getConvergedReason()  # type: ignore[assignment]  # stubs: reasons are int
             if reason >= 0:
                 return
             factor = self._ksp.getPC().getFactorMatrix()
@@ -128,7 +129,7 @@ class VolumeControl:
             m.update_thickness_stretch()
             self._vector(self._F, self._R)
             self._vector(self._f, self._fv)
-            res = self._R.norm()
+            res = float(self._R.norm())  # type: ignore[arg-type]  # a 2-norm is one float
             V = self.volume()
             if not np.isfinite(res):
                 break
@@ -137,12 +138,12 @@ class VolumeControl:
                 self.history.append(pt)
                 return pt
             self._A.zeroEntries()
-            dolfinx.fem.petsc.assemble_matrix(self._A, self._J, bcs=m.bcs, diag=1.0)
+            dolfinx.fem.petsc.assemble_matrix(self._A, self._J, bcs=m.bcs, diag=1.0)  # type: ignore[arg-type, misc]  # singledispatch: into A
             self._A.assemble()
             self._ksp.setOperators(self._A)
             self._linear_solves()
-            fa = self._fv.dot(self._a)
-            fb = self._fv.dot(self._b)
+            fa = cast(float, self._fv.dot(self._a))  # real-scalar PETSc
+            fb = cast(float, self._fv.dot(self._b))
             dp = (target_volume - V + fa) / fb
             U.axpy(-1.0, self._a)
             U.axpy(dp, self._b)

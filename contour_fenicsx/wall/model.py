@@ -29,13 +29,15 @@ constants and conditions.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import basix.ufl
 import dolfinx
 import dolfinx.fem.petsc
 import numpy as np
+import numpy.typing as npt
 import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
@@ -59,81 +61,10 @@ from contour_fenicsx.forms.wall import (
 )
 from contour_fenicsx.materials import YeohWallParameters
 from contour_fenicsx.solvers import JIT_WAIT, NonlinearSolver, SolveReport, SolverOptions
-from contour_fenicsx.tags import OUTLET_BASE
+from contour_fenicsx.wall.boundary import boundary_marking, clamped_and_free_facets, outward_sign
 from contour_fenicsx.wall.mesh_checks import check_wall_mesh, vertex_geometry_nodes
-
-_BENDINGS = ("hhj", "hinge", "none")
-
-#: Value of the clamped edges in :attr:`WallModel.boundary_tags` (other edges keep their input tag).
-CLAMPED_MARKER = 2**30
-_DIRECTIONS = ("outward", "normal", "against_normal")
-
-
-@dataclass(frozen=True)
-class WallOptions:
-    """Discretization and boundary options of :class:`WallModel`.
-
-    Attributes:
-        degree: Displacement degree: 1 (production; P1 on the vertices) or 2
-            (comparison only; its triangles are not flat).
-        bending: ``"hhj"`` (Kirchhoff-Love, HHJ moments; default),
-            ``"hinge"`` (discrete-shell hinge energy; a non-convergent
-            counter-example, degree 1 only) or ``"none"`` (membrane).
-        incompressible: ``J = 1`` exactly (no thickness-stretch unknown, no
-            ``D1``); for the analytic comparisons.
-        clamped_tags: Facet tags of clamped edges (displacement and rotation
-            fixed). ``None``: every facet tag ``>= OUTLET_BASE`` (the outlets).
-            Other boundary edges are free.
-        pressure_direction: Where a positive pressure pushes: ``"outward"``
-            (away from the enclosed lumen, decided from the orientation of
-            the cells), ``"normal"`` (along the cell normals) or
-            ``"against_normal"``.
-        rho_inf: High-frequency spectral radius of the Newmark scheme
-            (1: trapezoidal rule).
-        lumped_mass: Vertex-quadrature (lumped) mass instead of consistent.
-        linear_solver: Of the built-in solver (``"mumps"``: the mixed
-            system is indefinite, so a pivoting LU is the default).
-        check_mesh: Run the topology and ghosting checks (always keep on
-            for user meshes).
-    """
-
-    degree: int = 1
-    bending: str = "hhj"
-    incompressible: bool = False
-    clamped_tags: tuple[int, ...] | None = None
-    pressure_direction: str = "outward"
-    rho_inf: float = 1.0
-    lumped_mass: bool = False
-    linear_solver: str = "mumps"
-    check_mesh: bool = True
-
-    def __post_init__(self) -> None:
-        if self.degree not in (1, 2):
-            raise InputError(f"WallOptions.degree must be 1 or 2, got {self.degree!r}")
-        if self.bending not in _BENDINGS:
-            raise InputError(f"WallOptions.bending must be one of {_BENDINGS}, got {self.bending!r}")
-        if self.bending == "hinge" and self.degree != 1:
-            raise InputError("WallOptions: the hinge bending is defined for degree 1 only")
-        if self.pressure_direction not in _DIRECTIONS:
-            raise InputError(
-                f"WallOptions.pressure_direction must be one of {_DIRECTIONS}, got {self.pressure_direction!r}")
-        if not 0.0 <= self.rho_inf <= 1.0:
-            raise InputError(f"WallOptions.rho_inf must lie in [0, 1], got {self.rho_inf!r}")
-
-
-@dataclass
-class WallSnapshot:
-    """State saved by :meth:`WallModel.snapshot`."""
-
-    U: np.ndarray
-    lambda3: np.ndarray | None
-    U_n: np.ndarray
-    lambda3_n: np.ndarray | None
-    v_n: np.ndarray
-    a_n: np.ndarray
-    pressure: float
-    time: float
-    mode: str
+from contour_fenicsx.wall.options import CLAMPED_MARKER, WallOptions, WallSnapshot
+from contour_fenicsx.wall.thickness import ThicknessUpdate, condense_thickness_stretch
 
 
 class WallModel:
@@ -264,49 +195,11 @@ class WallModel:
         self._fn_a_n = dolfinx.fem.Function(self.V_u, name="a_n")
 
     def _make_boundary_sets(self) -> None:
-        m = self.mesh
-        ext = dolfinx.mesh.exterior_facet_indices(m.topology)
-        tags = self.options.clamped_tags
-        if tags is None:
-            present = set()
-            if self.facet_tags is not None:
-                present = {int(v) for v in np.unique(self.facet_tags.values) if v >= OUTLET_BASE}
-            present = set().union(*self.comm.allgather(present))
-            tags = tuple(sorted(present))
-        else:
-            have = set()
-            if self.facet_tags is not None:
-                have = {int(v) for v in np.unique(self.facet_tags.values)}
-            have = set().union(*self.comm.allgather(have))
-            missing = [t for t in tags if t not in have]
-            if missing:
-                raise InputError(f"clamped_tags {missing} are not facet tags of the wall mesh (present: {sorted(have)})")
-        self.clamped_tags = tuple(tags)
-        if self.clamped_tags:
-            clamped = np.unique(np.concatenate([self.facet_tags.find(t) for t in self.clamped_tags]))
-        else:
-            clamped = np.zeros(0, dtype=np.int32)
-        self.clamped_facets = clamped.astype(np.int32)
-        self.free_facets = np.setdiff1d(ext, clamped).astype(np.int32)
-
-    def _orientation(self) -> float | None:
-        """+1 if the cell normals point away from the enclosed lumen, -1 if towards it, None if flat."""
-        x = self.mesh.geometry.x
-        dofs = self.mesh.geometry.dofmaps[0]
-        nc = self.mesh.topology.index_map(2).size_local
-        p = x[dofs[:nc]]
-        n2 = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # 2 A n
-        area2 = np.linalg.norm(n2, axis=1)
-        cen = p.mean(axis=1)
-        a_tot = self.comm.allreduce(0.5 * area2.sum(), op=MPI.SUM)
-        c = self.comm.allreduce((0.5 * area2[:, None] * cen).sum(axis=0), op=MPI.SUM) / a_tot
-        s = self.comm.allreduce(float(np.sum(0.5 * np.einsum("ij,ij->i", cen - c, n2))), op=MPI.SUM)
-        if abs(s) < 1e-3 * a_tot**1.5:
-            return None
-        return 1.0 if s > 0 else -1.0
+        self.clamped_tags, self.clamped_facets, self.free_facets = clamped_and_free_facets(
+            self.mesh, self.facet_tags, self.options.clamped_tags)
 
     def _decide_pressure_sign(self) -> float:
-        self.outward_sign = self._orientation()
+        self.outward_sign = outward_sign(self.mesh)
         d = self.options.pressure_direction
         if d == "normal":
             return 1.0
@@ -326,19 +219,7 @@ class WallModel:
         dx = ufl.Measure("dx", domain=m, metadata=md)
         dx_mem = ufl.Measure("dx", domain=m, metadata={"quadrature_degree": self._q_membrane})
         dS = ufl.Measure("dS", domain=m, metadata=md)
-        # one exterior-facet marking for every ds term: the input facet tags, with the clamped edges
-        # relabelled CLAMPED_MARKER (always present, possibly empty: every wall shares compiled forms)
-        if self.facet_tags is not None:
-            idx = np.asarray(self.facet_tags.indices, dtype=np.int32)
-            val = np.asarray(self.facet_tags.values, dtype=np.int32).copy()
-        else:
-            idx, val = np.zeros(0, np.int32), np.zeros(0, np.int32)
-        val[np.isin(idx, self.clamped_facets)] = CLAMPED_MARKER
-        extra = np.setdiff1d(self.clamped_facets, idx)
-        idx = np.concatenate([idx, extra])
-        val = np.concatenate([val, np.full(len(extra), CLAMPED_MARKER, np.int32)])
-        order = np.argsort(idx)
-        self.boundary_tags = dolfinx.mesh.meshtags(m, 1, idx[order], val[order])
+        self.boundary_tags = boundary_marking(m, self.facet_tags, self.clamped_facets)
         self.ds = ufl.Measure("ds", domain=m, subdomain_data=self.boundary_tags, metadata=md)
         ds = self.ds(CLAMPED_MARKER)
         dx_load = ufl.Measure("dx", domain=m, metadata={"quadrature_degree": o.degree})
@@ -390,6 +271,7 @@ class WallModel:
         self.F_internal = ufl.derivative(L, self.U, self._test)
         F_int_u = ufl.derivative(L, self.U, test_u)
         if lam is not None:
+            assert self.lambda3 is not None  # lam is its ufl.variable
             # condensed thickness stretch: K = K_uu - K_ul K_ll^-1 K_lu at each quadrature point
             w_l = ufl.diff(w_mem, lam)
             w_ll = ufl.diff(w_l, lam)
@@ -455,30 +337,13 @@ class WallModel:
     def update_thickness_stretch(self, *, max_iterations: int = 50, tol: float = 1e-13) -> int:
         """Solve ``dW/dlambda3 = 0`` at every local quadrature point for the current ``U``.
 
-        Newton from the current values (quadratic convergence; a step never
-        more than halves ``lambda3``). Returns the iterations used; leaves NaN
-        where it fails, so that the next residual reports divergence.
+        See :func:`~contour_fenicsx.wall.thickness.condense_thickness_stretch`;
+        returns the iterations used (0 when incompressible).
         """
         if self.lambda3 is None:
             return 0
-        lam = self.lambda3.x.array
-        cells = np.arange(self.mesh.topology.index_map(2).size_local + self.mesh.topology.index_map(2).num_ghosts,
-                          dtype=np.int32)
-        dofs = self.lambda3.function_space.dofmap.list[cells]
-        for it in range(1, max_iterations + 1):
-            vals = self._lambda_newton.eval(self.mesh, cells).reshape(len(cells), -1, 2)
-            f, df = vals[..., 0], vals[..., 1]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                step = np.where(df > 0, f / df, np.nan)
-            cur = lam[dofs]
-            new = np.maximum(cur - step, 0.5 * cur)
-            lam[dofs] = new
-            if not np.all(np.isfinite(new)):
-                lam[dofs] = np.where(np.isfinite(new), new, np.nan)
-                return it
-            if np.max(np.abs(new - cur), initial=0.0) <= tol * max(1.0, float(np.max(np.abs(new), initial=1.0))):
-                return it
-        return max_iterations
+        return condense_thickness_stretch(self.mesh, self.lambda3, self._lambda_newton,
+                                          max_iterations=max_iterations, tol=tol)
 
     def contributions(self) -> list:
         """Non-UFL hooks a Newton solver of a system containing this wall must run.
@@ -488,7 +353,7 @@ class WallModel:
         to the residual or matrix, they update the condensed thickness
         stretch from each new iterate.
         """
-        return [] if self.lambda3 is None else [_ThicknessUpdate(self)]
+        return [] if self.lambda3 is None else [ThicknessUpdate(self.update_thickness_stretch)]
 
     def _make_bcs(self) -> None:
         if self.comm.allreduce(len(self.clamped_facets), op=MPI.SUM):
@@ -629,7 +494,7 @@ class WallModel:
     def _assemble_scalar(self, form) -> float:
         key = id(form)
         if not hasattr(self, "_scalar_forms"):
-            self._scalar_forms = {}
+            self._scalar_forms: dict[int, dolfinx.fem.Form] = {}
         if key not in self._scalar_forms:
             self._scalar_forms[key] = dolfinx.fem.form(form, jit_options=JIT_WAIT)
         return self.comm.allreduce(dolfinx.fem.assemble_scalar(self._scalar_forms[key]), op=MPI.SUM)
@@ -643,7 +508,8 @@ class WallModel:
         """Volume enclosed by the current surface (mm^3; closed surfaces only)."""
         return self._assemble_scalar(self.volume_form)
 
-    def enclosed_volume_form(self, *, axis=None, origin=None) -> ufl.Form:
+    def enclosed_volume_form(self, *, axis: npt.ArrayLike | None = None,
+                             origin: Sequence[float] | None = None) -> ufl.Form:
         """Form of the enclosed volume (mm^3): closed surface, or a tube along ``axis`` (see forms)."""
         d = self.options.degree
         dxl = ufl.Measure("dx", domain=self.mesh, metadata={"quadrature_degree": d})
@@ -661,7 +527,7 @@ class WallModel:
         if getattr(self, "_F_static_compiled", None) is None:
             self._F_static_compiled = dolfinx.fem.form(self.F_static, jit_options=JIT_WAIT)
         b = dolfinx.fem.petsc.assemble_vector(self._F_static_compiled)
-        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)  # type: ignore[arg-type]  # stubs: enums are int
         out = b.array_r.copy()
         b.destroy()
         return out
@@ -788,7 +654,7 @@ class WallModel:
             ng = float(self.constants["newmark_gamma"].value)
             self.v_n, self.a_n = newmark_update(u_new - self.u_n, self.v_n, self.a_n, dt, nb, ng)
         self.U_n.x.array[:] = self.U.x.array
-        if self.lambda3 is not None:
+        if self.lambda3 is not None and self.lambda3_n is not None:  # both or neither
             self.lambda3_n.x.array[:] = self.lambda3.x.array
         self._push_state()
         self.time = t
@@ -798,7 +664,7 @@ class WallModel:
         self.mode = "dynamic"
         self.update_thickness_stretch()
         self.U_n.x.array[:] = self.U.x.array
-        if self.lambda3 is not None:
+        if self.lambda3 is not None and self.lambda3_n is not None:  # both or neither
             self.lambda3_n.x.array[:] = self.lambda3.x.array
         self._push_state()
 
@@ -812,32 +678,6 @@ class WallModel:
             "degree": self.options.degree, "bending": self.options.bending,
             "incompressible": self.options.incompressible, "clamped_tags": list(self.clamped_tags),
         }
-
-
-class _ThicknessUpdate:
-    """Solver contribution that only refreshes the condensed thickness stretch."""
-
-    pattern_version = 0
-
-    def __init__(self, model: WallModel) -> None:
-        self.model = model
-
-    def setup(self, solver) -> None:
-        """Nothing to set up."""
-
-    def prepare(self) -> None:
-        """Condense ``lambda3`` for the new iterate."""
-        self.model.update_thickness_stretch()
-
-    def add_residual(self, b) -> None:
-        """Adds nothing."""
-
-    def add_jacobian(self, A) -> None:
-        """Adds nothing."""
-
-    def sparsity(self):
-        """No couplings."""
-        return None
 
 
 __all__ = ["CLAMPED_MARKER", "WallModel", "WallOptions", "WallSnapshot"]

@@ -21,6 +21,7 @@ law (1D root solves), both in :mod:`contour_fenicsx.wall.analytic`.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import dolfinx
 import numpy as np
@@ -75,8 +76,8 @@ def _owned_sum(model: WallModel, values: np.ndarray, dofs: np.ndarray) -> float:
     return model.comm.allreduce(float(np.sum(values[d])), op=MPI.SUM)
 
 
-def sheet_stretch(*, comm, mode: str, stretch: float, C10, C20, C30, D1, incompressible, thickness=0.5,
-                  step=0.1) -> dict:
+def sheet_stretch(*, comm: MPI.Comm, mode: str, stretch: float, C10: float, C20: float, C30: float, D1: float,
+                  incompressible: bool, thickness: float = 0.5, step: float = 0.1) -> dict:
     """Stretch a 10 x 5 mm sheet uniaxially or equibiaxially; nominal stress from the reaction."""
     if not stretch > 0:
         raise InputError(f"--stretch must be > 0, got {stretch}")
@@ -101,8 +102,8 @@ def sheet_stretch(*, comm, mode: str, stretch: float, C10, C20, C30, D1, incompr
     n = max(1, math.ceil(abs(stretch - 1.0) / step))
     for k in range(1, n + 1):
         lk = 1.0 + (stretch - 1.0) * k / n
-        ux.value = (lk - 1.0) * lx
-        uy.value = (lk - 1.0) * ly
+        ux.value = (lk - 1.0) * lx  # type: ignore[assignment]  # the setter takes a scalar
+        uy.value = (lk - 1.0) * ly  # type: ignore[assignment]  # the setter takes a scalar
         _solve_or_raise(model, f"{mode} stretch {lk:.4g}")
     res = model.static_residual_array()
     right = _vertices_where(model, lambda x: np.abs(x[:, 0] - lx) < 1e-9)
@@ -112,6 +113,7 @@ def sheet_stretch(*, comm, mode: str, stretch: float, C10, C20, C30, D1, incompr
     computed = {"nominal_stress_MPa": P}
     lam = model.thickness_stretch()
     if lam is not None:
+        assert model.lambda3 is not None  # lam is its array
         lam = lam[:model.lambda3.function_space.dofmap.index_map.size_local]  # owned points
         lam_mean = model.comm.allreduce(float(np.sum(lam)), op=MPI.SUM) / model.comm.allreduce(len(lam), op=MPI.SUM)
         computed["thickness_stretch"] = lam_mean
@@ -133,8 +135,8 @@ def sheet_stretch(*, comm, mode: str, stretch: float, C10, C20, C30, D1, incompr
 def _sheet_case(mode: str, default_stretch: float, summary: str):
     """Register ``yeoh-<mode>``: nominal stress at stretch ``l``."""
 
-    def run(*, comm, stretch=default_stretch, C10=_D.C10_MPa, C20=_D.C20_MPa, C30=_D.C30_MPa, D1=_D.D1_per_MPa,
-            incompressible=False) -> dict:
+    def run(*, comm: MPI.Comm, stretch: float = default_stretch, C10: float = _D.C10_MPa, C20: float = _D.C20_MPa, C30: float = _D.C30_MPa, D1: float = _D.D1_per_MPa,
+            incompressible: bool = False) -> dict:
         return sheet_stretch(comm=comm, mode=mode, stretch=stretch, C10=C10, C20=C20, C30=C30, D1=D1,
                              incompressible=incompressible)
 
@@ -189,14 +191,15 @@ def _sphere_constraints(model: WallModel, radius: float) -> None:
                    Option("subdivisions", int, 4, "icosphere subdivisions (20 * 4^n triangles)"),
                    Option("step", float, 0.05, "stretch increment of the volume-controlled path")]
           + MATERIAL_OPTIONS)
-def run_balloon(*, comm, stretch=1.5, radius=10.0, thickness=0.1, subdivisions=4, step=0.05, C10=_D.C10_MPa,
-                C20=_D.C20_MPa, C30=_D.C30_MPa, D1=_D.D1_per_MPa, incompressible=False) -> dict:
+def run_balloon(*, comm: MPI.Comm, stretch: float = 1.5, radius: float = 10.0, thickness: float = 0.1,
+                subdivisions: int = 4, step: float = 0.05, C10: float = _D.C10_MPa, C20: float = _D.C20_MPa, C30: float = _D.C30_MPa, D1: float = _D.D1_per_MPa,
+                incompressible: bool = False) -> dict:
     """``yeoh-balloon``: pressure at stretch ``l`` (and the peak when the path passes one)."""
     if not stretch > 1.0:
         raise InputError(f"--stretch must be > 1 for inflation, got {stretch}")
-    for n, v in (("radius", radius), ("thickness", thickness), ("step", step)):
+    for name, v in (("radius", radius), ("thickness", thickness), ("step", step)):
         if not v > 0:
-            raise InputError(f"--{n} must be > 0, got {v}")
+            raise InputError(f"--{name} must be > 0, got {v}")
     sm = sphere(comm, radius=radius, subdivisions=subdivisions)
     model = WallModel(sm.mesh, sm.cell_tags, sm.facet_tags, parameters=_parameters(C10, C20, C30, D1, thickness),
                       options=WallOptions(incompressible=incompressible, clamped_tags=()))
@@ -208,7 +211,7 @@ def run_balloon(*, comm, stretch=1.5, radius=10.0, thickness=0.1, subdivisions=4
     f = analytic.balloon_pressure_incompressible if incompressible else analytic.balloon_pressure_compressible
     ref = f(stretch, radius, thickness, c)
     computed = {"pressure_MPa": p_fe, "stretch": l_fe, "curve": [[float(a), float(b)] for a, b in curve]}
-    reference = {"pressure_MPa": ref}
+    reference: dict[str, Any] = {"pressure_MPa": ref}
     rel = {"pressure_MPa": abs(p_fe - ref) / abs(ref)}
     pk = _peak(curve)
     if pk is not None:
@@ -235,8 +238,9 @@ def run_balloon(*, comm, stretch=1.5, radius=10.0, thickness=0.1, subdivisions=4
                    Option("thickness", float, 0.1, "wall thickness H (mm)"),
                    Option("n_around", int, 48, "elements around the circumference (multiple of 4)"),
                    Option("step", float, 0.05, "stretch increment")] + MATERIAL_OPTIONS)
-def run_cylinder(*, comm, stretch=1.3, radius=5.0, thickness=0.1, n_around=48, step=0.05, C10=_D.C10_MPa,
-                 C20=_D.C20_MPa, C30=_D.C30_MPa, D1=_D.D1_per_MPa, incompressible=False) -> dict:
+def run_cylinder(*, comm: MPI.Comm, stretch: float = 1.3, radius: float = 5.0, thickness: float = 0.1,
+                 n_around: int = 48, step: float = 0.05, C10: float = _D.C10_MPa, C20: float = _D.C20_MPa, C30: float = _D.C30_MPa, D1: float = _D.D1_per_MPa,
+                 incompressible: bool = False) -> dict:
     """``yeoh-cylinder``: pressure at hoop stretch ``l`` with axial stretch 1."""
     if not stretch > 1.0:
         raise InputError(f"--stretch must be > 1 for inflation, got {stretch}")
@@ -271,8 +275,9 @@ def run_cylinder(*, comm, stretch=1.3, radius=5.0, thickness=0.1, n_around=48, s
               "below 0.016 (h/R)^2 (tolerance 1e-4 + 0.05 (h/R)^2)")
 
 
-def plate_deflection(*, comm, radius, thickness, edge_length, C10, C20, C30, D1, incompressible,
-                     degree: int = 1, bending: str = "hhj") -> dict:
+def plate_deflection(*, comm: MPI.Comm, radius: float, thickness: float, edge_length: float, C10: float,
+                     C20: float, C30: float, D1: float, incompressible: bool, degree: int = 1,
+                     bending: str = "hhj") -> dict:
     """Centre deflection of the clamped circular plate under a small pressure, and its reference."""
     sm = flat_disc(comm, radius=radius, h=edge_length)
     model = WallModel(sm.mesh, sm.cell_tags, sm.facet_tags, parameters=_parameters(C10, C20, C30, D1, thickness),
@@ -301,12 +306,12 @@ def plate_deflection(*, comm, radius, thickness, edge_length, C10, C20, C30, D1,
           options=[Option("radius", float, 10.0, "plate radius a (mm)"),
                    Option("thickness", float, 0.1, "plate thickness t (mm)"),
                    Option("edge_length", float, 0.625, "target mesh edge length (mm)")] + MATERIAL_OPTIONS)
-def run_plate(*, comm, radius=10.0, thickness=0.1, edge_length=0.625, C10=_D.C10_MPa, C20=_D.C20_MPa,
-              C30=_D.C30_MPa, D1=_D.D1_per_MPa, incompressible=False) -> dict:
+def run_plate(*, comm: MPI.Comm, radius: float = 10.0, thickness: float = 0.1, edge_length: float = 0.625,
+              C10: float = _D.C10_MPa, C20: float = _D.C20_MPa, C30: float = _D.C30_MPa, D1: float = _D.D1_per_MPa, incompressible: bool = False) -> dict:
     """``plate-bending``: small-deflection centre deflection (Kirchhoff-Love, HHJ on P1)."""
-    for n, v in (("radius", radius), ("thickness", thickness), ("edge_length", edge_length)):
+    for name, v in (("radius", radius), ("thickness", thickness), ("edge_length", edge_length)):
         if not v > 0:
-            raise InputError(f"--{n.replace('_', '-')} must be > 0, got {v}")
+            raise InputError(f"--{name.replace('_', '-')} must be > 0, got {v}")
     if edge_length > radius / 2:
         raise InputError(f"--edge-length {edge_length} is too coarse for radius {radius}; use at most radius / 2")
     r = plate_deflection(comm=comm, radius=radius, thickness=thickness, edge_length=edge_length, C10=C10, C20=C20,
