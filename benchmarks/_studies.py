@@ -12,6 +12,8 @@ from pathlib import Path
 
 from mpi4py import MPI
 
+from contour_fenicsx.cli import main as cli
+
 
 def run_metrics(folder: Path) -> dict | None:
     """The run's ``metrics.json``, or ``None`` when it has not written one."""
@@ -21,8 +23,6 @@ def run_metrics(folder: Path) -> dict | None:
 
 def deploy(cmd: list[str], comm) -> int:
     """``contour-fenicsx <cmd>`` in this process (collective); the largest exit status over the ranks."""
-    from contour_fenicsx.cli import main as cli
-
     code = cli(cmd)
     return int(comm.allreduce(code, op=MPI.MAX))
 

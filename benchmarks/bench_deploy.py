@@ -37,6 +37,10 @@ from pathlib import Path
 from _provenance import git_commit, machine  # benchmarks/_provenance.py (scripts run from this folder)
 from mpi4py import MPI
 
+from contour_fenicsx.anatomy import save_anatomy
+from contour_fenicsx.cli import main as cli
+from contour_fenicsx.meshes.anatomy import generate_sphere_on_tube
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -60,7 +64,6 @@ def main() -> None:
     if args.max_wall_time is not None and args.work is None:
         ap.error("--max-wall-time needs --work (the stopped run must be kept to be resumed)")
     comm = MPI.COMM_WORLD
-    from contour_fenicsx.cli import main as cli
 
     with tempfile.TemporaryDirectory() as tmp:
         if args.work is not None:
@@ -71,8 +74,6 @@ def main() -> None:
                                                                                      root=0))
         where = ["--case", args.anatomy]
         if args.anatomy == "sphere" and not (folder / "anatomy").is_dir():
-            from contour_fenicsx.anatomy import save_anatomy
-            from contour_fenicsx.meshes.anatomy import generate_sphere_on_tube
 
             if comm.rank == 0:
                 save_anatomy(generate_sphere_on_tube(tube_radius_mm=1.5, tube_length_mm=5.0, sphere_radius_mm=3.0,

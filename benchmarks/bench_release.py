@@ -1,6 +1,6 @@
 """Crimp by the kinematic map, then the sheath retraction in free space: how fast does the implicit release go?
 
-Stage 0 runs as in the deployment (:meth:`contour_fenicsx.deploy.driver.Deployment.crimp`:
+Stage 0 runs as in the deployment (:meth:`contour_fenicsx.deploy.stages.StagePhysics.crimp`:
 the braid driven onto the crimped shape, then settled against the catheter);
 then, from that crimped state and with the hub held, the catheter tip is
 pulled back over the device at constant speed (no wall: the wires bloom into
@@ -40,10 +40,12 @@ from petsc4py import PETSc
 
 from contour_fenicsx.beam.model import RayleighDamping
 from contour_fenicsx.contact import CatheterLumen
+from contour_fenicsx.deploy.crimp import load_beam_state
 from contour_fenicsx.deploy.driver import Deployment
 from contour_fenicsx.deploy.grip import CatheterGrip
+from contour_fenicsx.deploy.options import contact_laws, solver_options
 from contour_fenicsx.deploy.protocol import preset
-from contour_fenicsx.deploy.state import load_beam_state
+from contour_fenicsx.deploy.stages import device_beam
 from contour_fenicsx.deploy.system import DeviceSystem
 from contour_fenicsx.errors import ConvergenceError
 from contour_fenicsx.log import configure
@@ -100,7 +102,7 @@ def release(dep: Deployment, crimped: Path, meta: dict, name: str, *, budget_s: 
     predictor, mu, use_grip = CONFIGS[name]
     p = dep.p
     bm = build_braid_mesh(dep.braid_params, comm=comm, merge_hub=True, with_diagnostics=False)
-    beam = dep._beam(bm)
+    beam = device_beam(p, bm, wire_diameter_mm=dep.braid_params.wire_diameter_mm)
     if beta_s is not None:
         beam.set_damping(RayleighDamping(alpha_per_s=p.rayleigh_alpha_per_s, beta_s=beta_s))
     load_beam_state(crimped, beam)
@@ -109,7 +111,7 @@ def release(dep: Deployment, crimped: Path, meta: dict, name: str, *, budget_s: 
     hub, d = np.asarray(meta["hub"]), np.asarray(meta["axis"])
     L = float(meta["crimp_length_mm"])
     tip0 = 1.0 + L + 0.15
-    laws = dep._laws()
+    laws = contact_laws(p, wire_radius_mm=dep.r_wire)
     for k in laws.pair_types():
         laws.set(k, dataclasses.replace(laws[k], mu=mu))
     cath = CatheterLumen(hub - d, d, p.catheter_radius_mm, tip0, wall_thickness_mm=p.catheter_wall_mm)
@@ -126,7 +128,7 @@ def release(dep: Deployment, crimped: Path, meta: dict, name: str, *, budget_s: 
                           catheter=cath, laws=laws, hub_path=lambda t: np.zeros(3),
                           catheter_path=lambda t: (p.catheter_radius_mm, tip(t)),
                           max_penetration_mm=p.max_penetration_wire_radii * dep.r_wire, wall_activation=False,
-                          solver_options=dep._solver_options(beam), predictor=predictor, grip=grip)
+                          solver_options=solver_options(p, beam.default_solver_options(), wall=False), predictor=predictor, grip=grip)
     rows, cuts, pen, stuck = [], 0, 0.0, None
     nnz = []  # Jacobian entries (all ranks) every 10 accepted steps
     tic = time.perf_counter()

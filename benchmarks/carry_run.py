@@ -26,8 +26,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from contour_fenicsx.deploy.driver import STAGES
-from contour_fenicsx.deploy.state import read_stage_meta
+from contour_fenicsx.deploy.resume import CRIMPED_STATE_FILE, STAGES, read_stage_meta
 
 MANIFEST = "carry.json"
 
@@ -42,8 +41,8 @@ def _needed(work: Path) -> list[Path]:
     if not ck.is_dir():
         raise SystemExit(f"{ck}: no checkpoints to carry (is {work} a bench_deploy.py --work folder?)")
     keep = sorted(ck.glob("*.json"))
-    if (ck / "crimped_state.npz").is_file():
-        keep.append(ck / "crimped_state.npz")
+    if (ck / CRIMPED_STATE_FILE).is_file():
+        keep.append(ck / CRIMPED_STATE_FILE)
     partial = sorted(f.name.split(".")[0] for f in ck.glob("*.partial.json"))
     if set(partial) - set(STAGES):
         raise SystemExit(f"{ck}: partial checkpoints of unknown stages {sorted(set(partial) - set(STAGES))}")

@@ -26,12 +26,13 @@ import sys
 import numpy as np
 from mpi4py import MPI
 
+from contour_fenicsx.cli import main
 from contour_fenicsx.deploy import system as S
 from contour_fenicsx.solvers import nonlinear as NL
 
 comm = MPI.COMM_WORLD
 state = {"system": None, "evals": 0, "attempts": 0}
-_residual, _step, _limit = NL.NonlinearSolver._residual, S.DeviceSystem._step, S.DeviceSystem._limit_update
+_residual, _step, _limit = NL.NonlinearSolver._residual, S.DeviceSystem._step, S.DeviceSystem.update_scale
 
 
 def residual(self, x, b) -> None:
@@ -88,7 +89,6 @@ def limit(self, y) -> float:
 if __name__ == "__main__":
     if len(sys.argv) < 3:
         sys.exit(__doc__)
-    NL.NonlinearSolver._residual, S.DeviceSystem._step, S.DeviceSystem._limit_update = residual, step, limit
-    from contour_fenicsx.cli import main
+    NL.NonlinearSolver._residual, S.DeviceSystem._step, S.DeviceSystem.update_scale = residual, step, limit
 
     main(["deploy", *sys.argv[3:], "--out", sys.argv[1], "--resume"])

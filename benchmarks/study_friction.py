@@ -7,7 +7,7 @@ The stages up to the end of the blooming (crimp, settling, approach, blooming) d
 case: their friction is ``early_mu`` ("low friction in early release"). So the deployment runs once to the
 end of the blooming (``deploy --stop-after blooming``, friction p1), and each case's release is resumed from
 a copy of that run folder (``deploy --resume --friction CASE``: the parameters of the pole release alone may
-change, see ``contour_fenicsx.deploy.run.RELEASE_ONLY``). Every case therefore starts from the same bloomed
+change, see ``contour_fenicsx.deploy.resume.RELEASE_ONLY``). Every case therefore starts from the same bloomed
 device, and the differences between cases come from the final seating alone.
 
 ``--work DIR`` keeps the runs: ``DIR/blooming`` and ``DIR/<case>``. The same command again reuses a
@@ -114,10 +114,10 @@ def main() -> None:
             entry["log_tail"] = log_tail(dst)
         cases[case] = entry
         if comm.rank == 0:
-            print(f"study_friction: {case}: " + ("exit %d" % code if mc is None else
-                  "eta_cov %.3f, A_contact %.2f mm^2, u_tip %.3f mm, hub %.3f mm above the neck, equilibrium %s"
-                  % (mc["eta_cov"], mc["A_contact_final_mm2"], mc["u_tip_final_mm"],
-                     mc["hub_height_above_neck_mm"], mc["in_equilibrium"])), flush=True)
+            print(f"study_friction: {case}: " + (f"exit {code}" if mc is None else
+                  f"eta_cov {mc['eta_cov']:.3f}, A_contact {mc['A_contact_final_mm2']:.2f} mm^2, u_tip "
+                  f"{mc['u_tip_final_mm']:.3f} mm, hub {mc['hub_height_above_neck_mm']:.3f} mm above the neck, "
+                  f"equilibrium {mc['in_equilibrium']}"), flush=True)
 
     if comm.rank == 0:
         result = {"study": "friction", "commit": commit, "ranks": comm.size, "machine": platform.node(),

@@ -68,10 +68,10 @@ def plot(result: dict, path: Path) -> None:
     """Contact area from the start of the blooming, and the hub's axial displacement after the pole release
     (``u_tip_axial``: from the pusher's final position, along the neck normal, positive into the sac), one
     line per height."""
-    import matplotlib
+    import matplotlib  # lazy: an optional dependency, only the figure needs it
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: after the backend is chosen
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     for label, e in result["heights"].items():
@@ -164,10 +164,10 @@ def main() -> None:
         heights[_height_label(h)] = entry
         if comm.rank == 0:
             print(f"study_release_height: h = {h:g} mm: " + (
-                  "exit %d" % code if "metrics" not in entry else
-                  "eta_cov %.3f, A_contact %.2f mm^2, u_tip %.3f mm, hub %.3f mm above the neck, equilibrium %s"
-                  % (m["eta_cov"], m["A_contact_final_mm2"], m["u_tip_final_mm"], m["hub_height_above_neck_mm"],
-                     m["in_equilibrium"])), flush=True)
+                  f"exit {code}" if "metrics" not in entry else
+                  f"eta_cov {m['eta_cov']:.3f}, A_contact {m['A_contact_final_mm2']:.2f} mm^2, u_tip "
+                  f"{m['u_tip_final_mm']:.3f} mm, hub {m['hub_height_above_neck_mm']:.3f} mm above the neck, "
+                  f"equilibrium {m['in_equilibrium']}"), flush=True)
 
     if comm.rank == 0:
         result = {"study": "release_height", "commit": commit, "ranks": comm.size, "machine": platform.node(),

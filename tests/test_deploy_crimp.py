@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from contour_fenicsx.deploy.crimp import CrimpTarget
+from contour_fenicsx.beam.model import RayleighDamping
+from contour_fenicsx.deploy.crimp import CrimpTarget, drive_onto_crimped_shape, load_beam_state
 from contour_fenicsx.deploy.driver import Deployment
 from contour_fenicsx.deploy.protocol import preset
-from contour_fenicsx.deploy.state import load_beam_state
-from contour_fenicsx.meshes.braid import build_braid_mesh
+from contour_fenicsx.deploy.stages import device_beam
+from contour_fenicsx.errors import InputError
+from contour_fenicsx.meshes.braid import BraidParameters, build_braid_mesh
 from contour_fenicsx.tags import HUB
 
 PARAMS = preset("quick", wires_per_layer=4, crimp_settle_time_s=5e-4)
@@ -39,7 +41,7 @@ def test_crimp_puts_every_wire_inside_the_catheter_with_the_hub_held(crimped):
     comm = dep.comm
     assert path.is_file()
     bm = build_braid_mesh(dep.braid_params, comm=comm, merge_hub=True, with_diagnostics=False)
-    beam = dep._beam(bm)
+    beam = device_beam(PARAMS, bm, wire_diameter_mm=dep.braid_params.wire_diameter_mm)
     meta = load_beam_state(path, beam)
     assert meta["crimp_length_mm"] == returned["crimp_length_mm"] and meta["hub"] == returned["hub"]
     hub, d = np.asarray(meta["hub"]), np.asarray(meta["axis"])
@@ -68,9 +70,6 @@ def test_crimp_puts_every_wire_inside_the_catheter_with_the_hub_held(crimped):
 
 @pytest.mark.mpi
 def test_crimp_target_refuses_a_braid_that_does_not_fit():
-    from contour_fenicsx.errors import InputError
-    from contour_fenicsx.meshes.braid import BraidParameters
-
     bm = build_braid_mesh(BraidParameters(wires_per_layer=72, max_element_length_mm=0.6), comm=MPI.COMM_WORLD,
                           merge_hub=True, with_diagnostics=False)
     with pytest.raises(InputError, match="does not fit"):
@@ -78,13 +77,9 @@ def test_crimp_target_refuses_a_braid_that_does_not_fit():
 
 
 def test_the_drive_onto_the_shape_needs_stiffness_proportional_damping():
-    from contour_fenicsx.beam.model import RayleighDamping
-    from contour_fenicsx.deploy.crimp import drive_onto_crimped_shape
-    from contour_fenicsx.errors import InputError
-
     dep = Deployment(PARAMS, comm=MPI.COMM_WORLD)
     bm = build_braid_mesh(dep.braid_params, comm=MPI.COMM_WORLD, merge_hub=True, with_diagnostics=False)
-    beam = dep._beam(bm)
+    beam = device_beam(PARAMS, bm, wire_diameter_mm=dep.braid_params.wire_diameter_mm)
     beam.set_damping(RayleighDamping(alpha_per_s=PARAMS.rayleigh_alpha_per_s))
     target = CrimpTarget.from_braid(bm, lumen_radius_mm=PARAMS.catheter_radius_mm)
     with pytest.raises(InputError, match="stiffness-proportional damping"):

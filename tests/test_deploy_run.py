@@ -20,18 +20,28 @@ MPI (by design of the CLI), so a failure there ends the MPI run with the diagnos
 from __future__ import annotations
 
 import csv
+import gzip
+import importlib.util
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from mpi4py import MPI
 
-from contour_fenicsx.anatomy import save_anatomy
+from contour_fenicsx.anatomy import get_anatomy, save_anatomy
+from contour_fenicsx.cli import main
+from contour_fenicsx.deploy.driver import Deployment
+from contour_fenicsx.deploy.protocol import preset
+from contour_fenicsx.deploy.resume import prepare_checkpoint_folder
+from contour_fenicsx.deploy.system import DeviceSystem
+from contour_fenicsx.errors import InputError
 from contour_fenicsx.meshes.anatomy import generate_sphere_on_tube
 
 SPHERE_R, TUBE_R, TUBE_L = 3.0, 1.5, 5.0
@@ -51,8 +61,6 @@ def _anatomy(comm, folder: Path) -> Path:
 
 
 def _deploy(out: Path, anatomy: Path, *extra: str) -> dict:
-    from contour_fenicsx.cli import main
-
     code = main(["deploy", "--anatomy", str(anatomy), *ARGS, "--out", str(out), *extra])
     assert code == 0
     return json.loads((out / "metrics.json").read_text())
@@ -159,7 +167,6 @@ def test_an_imported_crimped_state_replaces_stage_0(staged, tmp_path):
     assert (new / "checkpoints" / "crimped_state.npz").read_bytes() == src.read_bytes()
     m3 = _deploy(new, anatomy, "--resume", "--stop-after", "approach")
     assert m3["stages"]["approach"]["steps"] == m["stages"]["approach"]["steps"]
-    from contour_fenicsx.cli import main
 
     assert main(["deploy", "--anatomy", str(anatomy), *ARGS, "--crimped-state", str(tmp_path / "none.npz"),
                  "--out", str(tmp_path / "x")]) == 2
@@ -167,8 +174,6 @@ def test_an_imported_crimped_state_replaces_stage_0(staged, tmp_path):
 
 @pytest.mark.mpi
 def test_resuming_reproduces_the_approach_and_follows_the_rules(staged, capsys):
-    from contour_fenicsx.cli import main
-
     comm, root, anatomy, out, m = staged
     again = _copy_before(out, root / "resumed", "approach")
     m2 = _deploy(again, anatomy, "--resume", "--stop-after", "approach")
@@ -177,27 +182,24 @@ def test_resuming_reproduces_the_approach_and_follows_the_rules(staged, capsys):
         assert m2[key] == pytest.approx(m[key], rel=1e-9, abs=1e-15), key
     assert m2["stages"]["approach"]["steps"] == m["stages"]["approach"]["steps"]
     # other parameters are refused; those of the pole release alone may change before it ran
-    from contour_fenicsx.deploy.protocol import preset
-    from contour_fenicsx.deploy.run import _prepare_checkpoints
-    from contour_fenicsx.errors import InputError
 
     ck = again / "checkpoints"
     base = dict(wires_per_layer=4, release_height_mm=1.0, friction="p1", crimp_settle_time_s=0.0005)
     with pytest.raises(InputError, match="release_height_mm"):
-        _prepare_checkpoints(ck, preset("quick", **dict(base, release_height_mm=1.5)), resume=True, comm=comm)
-    _prepare_checkpoints(ck, preset("quick", **dict(base, friction="r")), resume=True, comm=comm)
+        prepare_checkpoint_folder(ck, preset("quick", **dict(base, release_height_mm=1.5)), resume=True, comm=comm)
+    prepare_checkpoint_folder(ck, preset("quick", **dict(base, friction="r")), resume=True, comm=comm)
     # so may the linear algebra's (no converged state changes) and the Newton safeguards (the iterates' path
     # alone), at any stage, with the physics checked still
     for key, value in (("mumps_ordering", "metis"), ("contact_tangent_chunk", 512),
                        ("max_translation_update_wire_radii", 0.5), ("free_translation_update_wire_radii", 2.0),
                        ("crimp_predictor", False), ("blooming_predictor", False)):
-        _prepare_checkpoints(ck, preset("quick", **dict(base, friction="r", **{key: value})), resume=True, comm=comm)
+        prepare_checkpoint_folder(ck, preset("quick", **dict(base, friction="r", **{key: value})), resume=True, comm=comm)
     with pytest.raises(InputError, match="release_height_mm: 1.0 there, 1.5 now\\); use"):
-        _prepare_checkpoints(ck, preset("quick", **dict(base, release_height_mm=1.5, mumps_ordering="amd")),
+        prepare_checkpoint_folder(ck, preset("quick", **dict(base, release_height_mm=1.5, mumps_ordering="amd")),
                              resume=True, comm=comm)
-    _prepare_checkpoints(ck, preset("quick", **dict(base, friction="r")), resume=True, comm=comm)
+    prepare_checkpoint_folder(ck, preset("quick", **dict(base, friction="r")), resume=True, comm=comm)
     with pytest.raises(InputError, match="no checkpoints"):
-        _prepare_checkpoints(root / "nothing", preset("quick", **base), resume=True, comm=comm)
+        prepare_checkpoint_folder(root / "nothing", preset("quick", **base), resume=True, comm=comm)
     if comm.size == 1:  # through the command line (which aborts every rank on an error under MPI)
         code = main(["deploy", "--anatomy", str(anatomy), *ARGS, "--release-height", "1.5", "--out", str(again),
                      "--resume", "--stop-after", "approach"])
@@ -211,8 +213,6 @@ def test_resuming_reproduces_the_approach_and_follows_the_rules(staged, capsys):
 def test_each_stage_solves_with_its_own_predictor_and_hands_it_back_off(staged, monkeypatch):
     """The settling runs without its predictor (switched off on resuming) and the approach with the rigid one;
     no flag outlives its stage."""
-    from contour_fenicsx.deploy.system import DeviceSystem
-
     comm, root, anatomy, out, m = staged
     again = _copy_before(out, root / "predictors", "settle")
     if comm.rank == 0:  # (the settling and the approach run again)
@@ -220,17 +220,17 @@ def test_each_stage_solves_with_its_own_predictor_and_hands_it_back_off(staged, 
             f.unlink()
     comm.barrier()
     seen, left = [], []
-    step, destroy = DeviceSystem._step, DeviceSystem.destroy
+    step, destroy = DeviceSystem.step, DeviceSystem.destroy
 
-    def spy_step(self, t, dt, **kw):
+    def spy_step(self, t, dt):
         seen.append((t - 0.5 * dt, self.use_predictor, self.rigid_prediction))  # (t ends the step)
-        return step(self, t, dt, **kw)
+        return step(self, t, dt)
 
     def spy_destroy(self):
         left.append((self.use_predictor, self.rigid_prediction))
         return destroy(self)
 
-    monkeypatch.setattr(DeviceSystem, "_step", spy_step)
+    monkeypatch.setattr(DeviceSystem, "step", spy_step)
     monkeypatch.setattr(DeviceSystem, "destroy", spy_destroy)
     m2 = _deploy(again, anatomy, "--resume", "--stop-after", "approach", "--set", "settle_predictor=false")
     st = m2["stages"]
@@ -242,8 +242,6 @@ def test_each_stage_solves_with_its_own_predictor_and_hands_it_back_off(staged, 
 
 
 def _deploy_code(out: Path, anatomy: Path, *extra: str) -> int:
-    from contour_fenicsx.cli import main
-
     return main(["deploy", "--anatomy", str(anatomy), *ARGS, "--out", str(out), *extra])
 
 
@@ -312,8 +310,12 @@ def test_a_run_carried_elsewhere_resumes_from_its_newest_state_alone(staged, tmp
     checkpoint's state files and the metadata, not the finished settling's state files. Unpacked into a new
     folder, the run resumes from the partial checkpoint alone and ends where the uninterrupted run did; a
     damaged pack is refused before anything is written."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    import carry_run
+    # the tool is a script of benchmarks/, not a module of the package: load it from its file
+    spec = importlib.util.spec_from_file_location("carry_run", Path(__file__).resolve().parents[1] / "benchmarks"
+                                                  / "carry_run.py")
+    assert spec is not None and spec.loader is not None
+    carry_run = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(carry_run)
 
     comm, root, anatomy, out, m = staged
     base = Path(comm.bcast(str(tmp_path) if comm.rank == 0 else None, root=0))
@@ -337,7 +339,6 @@ def test_a_run_carried_elsewhere_resumes_from_its_newest_state_alone(staged, tmp
         damaged = base / "damaged"
         shutil.copytree(base / "pack", damaged)
         gz = damaged / "run" / "checkpoints" / "settle.json.gz"
-        import gzip
 
         gz.write_bytes(gzip.compress(b"{}"))
         with pytest.raises(SystemExit, match="damaged"):
@@ -354,7 +355,6 @@ def test_a_run_carried_elsewhere_resumes_from_its_newest_state_alone(staged, tmp
     # the finished settling's state files are needed once no partial checkpoint continues it
     for f in (moved / "run" / "checkpoints").glob("approach*"):
         f.unlink()
-    from contour_fenicsx.cli import main
 
     assert main(["deploy", "--anatomy", str(anatomy), *ARGS, "--out", str(moved / "run"), "--stop-after",
                  "approach", "--resume"]) == 2
@@ -364,9 +364,6 @@ def test_a_run_carried_elsewhere_resumes_from_its_newest_state_alone(staged, tmp
 def test_sigterm_stops_the_run_after_its_step_with_a_checkpoint(staged, tmp_path):
     """What a batch scheduler sends before the time is up: the run stops after the step under way, keeps a
     partial checkpoint and exits with 75; --resume finishes it."""
-    import signal
-    import time
-
     comm, root, anatomy, out, m = staged
     run = tmp_path / "sigterm"
     cmd = [sys.executable, "-c", "import sys; from contour_fenicsx.cli import main; sys.exit(main(sys.argv[1:]))",
@@ -388,25 +385,17 @@ def test_sigterm_stops_the_run_after_its_step_with_a_checkpoint(staged, tmp_path
 
 def test_a_partial_checkpoint_of_the_release_fixes_its_parameters(staged, tmp_path):
     """Like a finished release, a partial one refuses a resume with other friction (delete release.*)."""
-    from contour_fenicsx.deploy.protocol import preset
-    from contour_fenicsx.deploy.run import _prepare_checkpoints
-    from contour_fenicsx.errors import InputError
-
     comm, root, anatomy, out, m = staged
     ck = tmp_path / "checkpoints"
     shutil.copytree(out / "checkpoints", ck)
     base = dict(wires_per_layer=4, release_height_mm=1.0, friction="p1", crimp_settle_time_s=0.0005)
     (ck / "release.partial.json").write_text("{}")
     with pytest.raises(InputError, match=r"friction.*release\.\*"):
-        _prepare_checkpoints(ck, preset("quick", **dict(base, friction="r")), resume=True, comm=MPI.COMM_SELF)
-    _prepare_checkpoints(ck, preset("quick", **base), resume=True, comm=MPI.COMM_SELF)
+        prepare_checkpoint_folder(ck, preset("quick", **dict(base, friction="r")), resume=True, comm=MPI.COMM_SELF)
+    prepare_checkpoint_folder(ck, preset("quick", **base), resume=True, comm=MPI.COMM_SELF)
 
 
 def test_bad_checkpoint_and_wall_time_options_are_refused(tmp_path):
-    from contour_fenicsx.deploy.driver import Deployment
-    from contour_fenicsx.deploy.protocol import preset
-    from contour_fenicsx.errors import InputError
-
     for kw in (dict(checkpoint_every_s=-1.0), dict(checkpoint_every_s=float("nan")), dict(max_wall_time_s=-5.0)):
         with pytest.raises(InputError, match="seconds"):
             Deployment(preset("quick"), None, comm=MPI.COMM_SELF, **kw)
@@ -488,9 +477,8 @@ def test_resume_from_the_blooming_checkpoint_reproduces_the_final_state(deployed
     assert m2["resumed"] is True
     # one rank: to the digit. Two ranks: off-rank contributions are summed in the order they arrive, so sums
     # differ in the last bits from run to run and the release takes another path through its step cuts and
-    # forced steps. Measured: 15 and 14 instead of 16 release steps, lengths within 5 nm (code of ea0f0b5);
-    # 25 instead of 18 steps with the gradual pole release (code of fd2fc94), the contact area 1.9 % and
-    # positions 1-2 um apart. So two ranks must reproduce the seat within a fraction of a wire radius.
+    # forced steps (measured spreads: benchmarks/journal). So two ranks must reproduce the seat within a
+    # fraction of a wire radius.
     if comm.size == 1:
         rel, abs_ = 1e-9, 1e-12
         assert m2["stages"]["release"]["steps"] == m["stages"]["release"]["steps"]
@@ -538,12 +526,9 @@ def test_a_release_stopped_after_every_step_resumes_to_the_same_state(deployed):
 
 #: Two ranks against one: the same deployment takes another path through its forced steps and step cuts
 #: (sums in another order, which under MPI also varies from run to run), so its final state agrees within
-#: these tolerances, not to the digit. Measured in two two-rank runs against one rank (code of ea0f0b5):
-#: contact area 9.2 and 8.2 against 11.1 mm^2, u_tip 11 and 8 against 7 um, hub height -0.291 and -0.293
-#: against -0.294 mm; with the gradual pole release (fd2fc94): 6.6 against 10.1 mm^2 (34 %), 9 against
-#: 6 um, -0.296 against -0.294 mm. The neck coverage of 8 wires (16 rim samples) is not compared: 0.25 and
-#: 0.19 against 0.5, then 0.25 and 0.25; the rim contact of so sparse a braid depends on the path
-#: (docs/deploy.md).
+#: these tolerances, not to the digit (the measured spreads are in the benchmarks' journal). The neck
+#: coverage of 8 wires (16 rim samples) is not compared: the rim contact of so sparse a braid depends on
+#: the path (docs/deploy.md).
 PARALLEL_TOLERANCE = {"u_tip_final_mm": 0.1, "hub_height_above_neck_mm": 0.1}
 PARALLEL_RTOL_CONTACT = 0.5
 
@@ -584,10 +569,11 @@ def _release_again(root: Path, out: Path, anatomy: Path, name: str, friction: st
 
 
 #: Without friction the seated device has sliding modes of almost no stiffness (rotation in the sac) and the
-#: viscous-regularized release creeps along them: serially it ended at 5.0e-3 N (code of ea0f0b5, at the
-#: threshold) and at 8.3e-3 N after 10 s (code of 8a95633), not below the 5e-3 N threshold.
-P0_CREEPS = pytest.mark.xfail(reason="the frictionless release creeps along soft modes and may end above the "
-                                     "residual threshold within max_release_time_s (docs/deploy.md)", strict=False)
+#: viscous-regularized release creeps along them: serially it ended above the 5e-3 N residual threshold
+#: after max_release_time_s (a documented limitation, docs/deploy.md; the measured residuals are in the
+#: benchmarks' journal). Strict: if it ever reaches equilibrium, the limitation is gone and this must fail.
+P0_CREEPS = pytest.mark.xfail(reason="the frictionless release creeps along soft modes and ends above the "
+                                     "residual threshold within max_release_time_s (docs/deploy.md)", strict=True)
 
 
 @pytest.mark.parametrize("case", [pytest.param("p0", marks=P0_CREEPS), "p1d1", "p3d1", "p5d1", "r"])
@@ -608,10 +594,6 @@ def test_the_pole_release_runs_under_each_friction_case_from_one_blooming(deploy
 
 
 def test_a_release_height_outside_the_sac_is_refused_and_a_misfit_device_warned_about(comm):
-    from contour_fenicsx.deploy.driver import Deployment
-    from contour_fenicsx.deploy.protocol import preset
-    from contour_fenicsx.errors import InputError
-
     sphere = generate_sphere_on_tube(tube_radius_mm=TUBE_R, tube_length_mm=TUBE_L, sphere_radius_mm=SPHERE_R,
                                      edge_length_mm=0.8)
     depth = sphere.neck.dome_point[2] - TUBE_L  # the neck normal is +z
@@ -621,7 +603,6 @@ def test_a_release_height_outside_the_sac_is_refused_and_a_misfit_device_warned_
     assert Deployment(preset("quick", wires_per_layer=4), sphere, comm=comm).size_warning is None
     # the bound is the wall ahead on the catheter's axis when that is nearer than the dome: Case III's dome
     # (its bleb side) is 7.3 mm high, but the axis meets the sac wall 6.0 mm from the neck centre
-    from contour_fenicsx.anatomy import get_anatomy
 
     case3 = get_anatomy("III", comm=comm)
     assert 5.9 < case3.axis_room_mm() < 6.2
@@ -634,8 +615,6 @@ def test_a_release_height_outside_the_sac_is_refused_and_a_misfit_device_warned_
 
 
 def test_bad_set_options_are_refused(tmp_path, capsys):
-    from contour_fenicsx.cli import main
-
     for bad, msg in (("axial_step_mm", "NAME=VALUE"), ("warp_factor=3", "deployment parameters"),
                      ("axial_step_mm=fast", "not a valid"), ("axial_step_mm=-1", "positive")):
         code = main(["deploy", "--case", "I", "--set", bad, "--out", str(tmp_path / "x")])

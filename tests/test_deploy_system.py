@@ -3,17 +3,25 @@
 from __future__ import annotations
 
 import dataclasses
+import json
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
+from mpi4py import MPI
 
 from contour_fenicsx.beam.model import BeamModel, NewmarkParameters, RayleighDamping
 from contour_fenicsx.beam.sections import BeamSection
 from contour_fenicsx.contact import WIRE_CATHETER, WIRE_WIRE, CatheterLumen, default_laws
+from contour_fenicsx.deploy.crimp import load_beam_state, save_beam_state
+from contour_fenicsx.deploy.resume import load_stage_checkpoint, read_stage_meta, save_stage_checkpoint
 from contour_fenicsx.deploy.system import WALL_REST_TOL, DeviceSystem
 from contour_fenicsx.errors import InputError
-from contour_fenicsx.meshes.braid import BraidParameters, build_braid_mesh
+from contour_fenicsx.meshes.braid import BraidParameters, RigidTransform, build_braid_mesh
 from contour_fenicsx.solvers import AdaptiveStepper, StepperOptions
+from contour_fenicsx.wall.model import WallModel
+from contour_fenicsx.wall.surfaces import sphere
 
 PARAMS = BraidParameters(wires_per_layer=4)
 R_WIRE = 0.5 * PARAMS.wire_diameter_mm
@@ -43,8 +51,6 @@ def _system(comm, *, shrink_mm: float, beta_s: float = 0.0, wall: bool = False, 
         laws.set(k, dataclasses.replace(laws[k], smoothing_mm=0.2 * R_WIRE))
     w = None
     if wall:
-        from contour_fenicsx.wall.model import WallModel
-        from contour_fenicsx.wall.surfaces import sphere
 
         sm = sphere(comm, radius=12.0, subdivisions=2)
         sm.mesh.geometry.x[:] += bm.centre
@@ -65,8 +71,6 @@ def _radii(system, hub, d):
 
 @pytest.mark.mpi
 def test_a_shrinking_catheter_squeezes_the_braid_with_the_hub_held(comm):
-    from mpi4py import MPI
-
     shrink = 0.1
     system, hub, d, r0 = _system(comm, shrink_mm=shrink)
     recs = AdaptiveStepper(system, StepperOptions(dt_initial=0.25, dt_min=1e-3, dt_max=0.25), label="crimp").run(0.0, 1.0)
@@ -129,7 +133,7 @@ def test_the_prediction_keeps_a_moving_damped_device_near_its_balance(comm):
     increment starts near the balance (the creeping crimped 2 x 72 device: 543 N against 7 N)."""
     system, hub, d, r0 = _system(comm, shrink_mm=0.1, beta_s=0.01)
     AdaptiveStepper(system, StepperOptions(dt_initial=0.05, dt_min=1e-3, dt_max=0.05), label="crimp").run(0.0, 0.3)
-    dt = system._last_increment["dt"]
+    dt = system.last_increment["dt"]
     t = system.beam.t + dt
     snap = system.snapshot()
     r_committed = _start_residual(system, t, dt, predict=False)
@@ -157,7 +161,7 @@ def test_the_rigid_prediction_moves_the_device_with_the_hub_and_keeps_its_deform
     np.testing.assert_allclose(w[:, :3], un + 0.1 * V, atol=1e-14)
     np.testing.assert_allclose(w[:, 3:], 0.0, atol=0)
     inc = {"dt": 0.2, "u": rng.normal(size=(n, 3)) * 1e-3, "theta": rng.normal(size=(n, 3)) * 1e-3}
-    system._last_increment = inc
+    system.last_increment = inc
     system.predict(0.1, t=1.0)  # the last step 0.7 -> 0.9 s, this one 0.9 -> 1.0 s
     np.testing.assert_allclose(w[:, :3], un + 0.1 * V + 0.5 * (inc["u"] - 0.2 * V), atol=1e-14)
     np.testing.assert_allclose(w[:, 3:], 0.5 * inc["theta"], atol=1e-15)
@@ -193,8 +197,6 @@ def test_a_penetration_stuck_at_its_bound_is_rejected_with_what_to_change(comm):
 def test_a_gradual_pole_release_applies_the_hub_reaction_and_fades_it_out(comm):
     """The freed hub starts in the balance the condition held and moves less in the first step than a hub
     released at once; after the fade the load is gone."""
-    from mpi4py import MPI
-
     moved = {}
     for fade in (0.0, 0.5):
         system = _crimped_a_little(comm)
@@ -226,8 +228,6 @@ def test_a_gradual_pole_release_applies_the_hub_reaction_and_fades_it_out(comm):
 def test_the_newton_cap_is_looser_for_vertices_with_no_contact_partner(comm):
     """A 10 um update of a vertex with no contact partner passes under a 15 um free cap and is scaled to the
     3.75 um cap otherwise; a vertex squeezed against the catheter keeps the tight cap."""
-    from mpi4py import MPI
-
     system = _crimped_a_little(comm)
     body = system.wires
     own = body.n_owned_nodes
@@ -246,8 +246,7 @@ def test_the_newton_cap_is_looser_for_vertices_with_no_contact_partner(comm):
         y.assemble()
         for free_cap, expected in ((0.0, cap / 0.01), (R_WIRE, cap / 0.01 if flag else 1.0)):
             system.max_translation_update_mm, system.free_translation_update_mm = cap, free_cap
-            system._trans_local = None
-            assert system._limit_update(y) == pytest.approx(expected, rel=1e-12), (flag, free_cap)
+            assert system.update_scale(y) == pytest.approx(expected, rel=1e-12), (flag, free_cap)
         y.destroy()
     system.destroy()
 
@@ -263,11 +262,7 @@ def _by_input_index(comm, beam, values):
 def test_crimped_state_reloads_onto_a_rigidly_placed_braid(comm):
     """The crimped-state file (any rank count) loads onto the moved braid: positions move rigidly,
     strain and kinetic energy are unchanged."""
-    import tempfile
-    from pathlib import Path
 
-    from contour_fenicsx.deploy.state import load_beam_state, save_beam_state
-    from contour_fenicsx.meshes.braid import RigidTransform
 
     system = _crimped_a_little(comm)
     beam = system.beam
@@ -302,10 +297,7 @@ def test_crimped_state_reloads_onto_a_rigidly_placed_braid(comm):
 @pytest.mark.mpi
 def test_wire_wall_contact_switches_on_where_wires_leave_the_catheter(comm):
     """Inside the catheter no wire point touches the wall; once the tip has moved behind them, all but the hub may."""
-    from mpi4py import MPI
 
-    from contour_fenicsx.wall.model import WallModel
-    from contour_fenicsx.wall.surfaces import sphere
 
     bm = build_braid_mesh(PARAMS, comm=comm, merge_hub=True, with_diagnostics=False)
     beam = BeamModel(bm.mesh, BeamSection.circular(PARAMS.wire_diameter_mm), vertex_tags=bm.vertex_tags,
@@ -342,11 +334,7 @@ def test_wire_wall_contact_switches_on_where_wires_leave_the_catheter(comm):
 @pytest.mark.mpi
 def test_stage_checkpoint_round_trip_and_rank_count_check(comm):
     """A stage checkpoint restores the whole system; a half-written one (no metadata) or another rank count is refused."""
-    import json
-    import tempfile
-    from pathlib import Path
 
-    from contour_fenicsx.deploy.state import load_stage_checkpoint, read_stage_meta, save_stage_checkpoint
 
     system = _crimped_a_little(comm)
     folder = Path(comm.bcast(tempfile.mkdtemp() if comm.rank == 0 else None, root=0))

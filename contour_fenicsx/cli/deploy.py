@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
-FRICTION_CASES = ("p0", "p1", "p1d1", "p3d1", "p5d1", "r")
-PRESETS = ("quick", "standard", "full")
+from contour_fenicsx.cli import add_out_option, common_options
+from contour_fenicsx.contact.laws import FRICTION_CASES
+from contour_fenicsx.deploy import PRESETS, run_from_cli
+from contour_fenicsx.deploy.resume import STAGES
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``deploy``."""
-    from contour_fenicsx.cli import add_out_option, common_options
-
     p = subparsers.add_parser(
         "deploy",
         help="deploy the device in an anatomy (crimp, approach, blooming, pole release)",
@@ -22,13 +23,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     where.add_argument("--case", choices=("I", "II", "III"), default=None,
                        help="bundled anatomy (default: I)")
     where.add_argument("--anatomy", metavar="DIR", help="folder written by `contour-fenicsx anatomy`")
-    p.add_argument("--friction", choices=FRICTION_CASES, default="p1", help="friction case of the paper (default p1)")
+    p.add_argument("--friction", choices=tuple(FRICTION_CASES), default="p1", help="friction case of the paper (default p1)")
     p.add_argument("--release-height", type=float, default=None, metavar="H",
                    help="catheter tip height above the neck plane towards the dome, mm")
     p.add_argument("--wires-per-layer", type=int, default=None, metavar="N", help="override the preset's wire count")
-    p.add_argument("--preset", choices=PRESETS, default="quick", help="resolution preset (default quick)")
+    p.add_argument("--preset", choices=tuple(PRESETS), default="quick", help="resolution preset (default quick)")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
-    p.add_argument("--stop-after", choices=("crimp", "settle", "approach", "blooming", "release"), default=None,
+    p.add_argument("--stop-after", choices=STAGES, default=None,
                    help="last stage to run (the metrics describe the state after it; --resume goes on)")
     p.add_argument("--crimped-state", metavar="FILE", default=None,
                    help="import this crimped state (checkpoints/crimped_state.npz of an earlier run with the same "
@@ -48,8 +49,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def run(args: argparse.Namespace, *, out, comm) -> dict:
+def run(args: argparse.Namespace, *, out: Any, comm: Any) -> dict:
     """Run the deployment (:func:`contour_fenicsx.deploy.run.run_from_cli`)."""
-    from contour_fenicsx.deploy import run_from_cli
-
     return run_from_cli(args, out=out, comm=comm)

@@ -5,15 +5,15 @@ cylinders (:mod:`contour_fenicsx.meshes.braid_crimp`). Resolving that packing
 with wire-wire and wire-catheter contact at every step of the sheath
 retraction is what made the implicit release crawl (docs/deploy.md: Newton
 cycles between contact states of the nearly parallel packed wires, steps of
-about 3.5 um of tip travel). While the hub is held, the crimped part does not
+a few micrometres of tip travel). While the hub is held, the crimped part does not
 move relative to the hub, so :class:`CatheterGrip` holds it there instead:
 every wire vertex deeper inside the catheter than a release ramp is tied by a
 stiff spring to its crimped position (translated with the hub's prescribed
 displacement); contact stays on for them (switching it off for the held
-vertices and on again at the ramp made the first residual of a step jump by
-7e-2 N at any step size, 2 x 4 braid, so it is not done). Over the last
+vertices and on again at the ramp made the first residual of a step jump at
+any step size, so it is not done). Over the last
 ``ramp_mm`` before the catheter tip the
-spring stiffness falls smoothly to zero (a C1 smoothstep in the distance from
+spring stiffness falls smoothly to zero (a cubic, C1 smoothstep in the distance from
 the tip), so that vertices leave the grip continuously as the tip retracts
 over them and then bloom against the catheter tip, each other and the wall
 by contact. A documented simplification: the sheath's friction on the
@@ -29,6 +29,7 @@ which the finite element pattern already holds).
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from mpi4py import MPI
@@ -38,8 +39,8 @@ from contour_fenicsx.contact._petsc import insert_blocks
 from contour_fenicsx.errors import InputError
 
 
-def smoothstep(s: np.ndarray) -> np.ndarray:
-    """``3 s^2 - 2 s^3`` on ``[0, 1]`` (clipped): 0 at 0, 1 at 1, zero slope at both ends."""
+def cubic_smoothstep(s: np.ndarray) -> np.ndarray:
+    """The cubic (C1) smoothstep ``3 s^2 - 2 s^3`` on ``[0, 1]`` (clipped): 0 at 0, 1 at 1, zero slope at both ends."""
     s = np.clip(s, 0.0, 1.0)
     return s * s * (3.0 - 2.0 * s)
 
@@ -61,7 +62,7 @@ class CatheterGrip:
     pattern_version = 0
     adds_entries = True
 
-    def __init__(self, beam, *, stiffness_N_per_mm: float, ramp_mm: float,
+    def __init__(self, beam: Any, *, stiffness_N_per_mm: float, ramp_mm: float,
                  hub_displacement: Callable[[float], np.ndarray], exclude: np.ndarray | None = None) -> None:
         if not (np.isfinite(stiffness_N_per_mm) and stiffness_N_per_mm > 0):
             raise InputError(f"grip stiffness must be a positive number of N/mm, got {stiffness_N_per_mm!r}")
@@ -81,10 +82,15 @@ class CatheterGrip:
         self.u_hub0 = np.zeros(3)
         self.weight = np.zeros(n)  # k_i / k per local vertex at the current time
         self._offset = np.zeros(3)
-        self._dofs = None
+        self._dofs = np.zeros(0, dtype=np.int64)
+
+    @property
+    def offset(self) -> np.ndarray:
+        """The hub's displacement since :meth:`hold` at the last :meth:`set_time` (mm): the held positions' shift."""
+        return self._offset
 
     # ------------------------------------------------------------ Contribution
-    def setup(self, solver) -> None:
+    def setup(self, solver: Any) -> None:
         """Global translation dofs of the owned vertices (Dirichlet dofs flagged -1)."""
         k = next((i for i, ui in enumerate(solver.u) if ui is self.beam.w), None)
         if k is None:
@@ -119,7 +125,7 @@ class CatheterGrip:
         if len(idx):
             d = self._dofs[idx].ravel()
             keep = d >= 0
-            b.setValues(d[keep].astype(PETSc.IntType), r.ravel()[keep], addv=PETSc.InsertMode.ADD_VALUES)
+            b.setValues(d[keep].astype(PETSc.IntType), r.ravel()[keep], addv=PETSc.InsertMode.ADD)  # type: ignore[arg-type]  # (stubs: the enums are int)
         b.assemble()
 
     def add_jacobian(self, A: PETSc.Mat) -> None:
@@ -130,7 +136,7 @@ class CatheterGrip:
         blocks = (self.k * self.weight[idx])[:, None, None] * np.eye(3)[None, :, :]
         insert_blocks(A, self._dofs[idx], blocks)
 
-    def sparsity(self):
+    def sparsity(self) -> None:
         """None: every entry is on the diagonal."""
         return None
 
@@ -150,14 +156,14 @@ class CatheterGrip:
         """Held positions and stiffness weights at time ``t`` for a catheter tip at ``tip_mm``.
 
         A vertex whose held position lies ``s`` behind the tip (along the
-        axis) has weight ``smoothstep(s / ramp_mm)``. Local: every rank does
+        axis) has weight ``cubic_smoothstep(s / ramp_mm)``. Local: every rank does
         its own vertices.
         """
         if not self.active:
             return
         self._offset = np.asarray(self.hub_displacement(t), dtype=float) - self.u_hub0
         z = (self.x_hold0 + self._offset - np.asarray(axis_point)) @ np.asarray(axis_direction)
-        self.weight = smoothstep((float(tip_mm) - z) / self.ramp_mm)
+        self.weight = cubic_smoothstep((float(tip_mm) - z) / self.ramp_mm)
         self.weight[self._never] = 0.0
 
     def snapshot(self) -> dict:
@@ -183,12 +189,11 @@ class ReactionRelease:
     """A removed condition's reaction, applied as a load that fades out (the gradual release of a support).
 
     Removing a Dirichlet condition at once releases its whole reaction in
-    one step. The pole release did that with the hub (measured: 4.4 N on a
-    two-rank 2 x 4 run), and Newton then failed at every step size down to
-    4e-6 s. Instead, as a support is removed in an implicit finite element
+    one step; for the hub at the pole release Newton then failed at every
+    step size. Instead, as a support is removed in an implicit finite element
     code, the condition's reaction ``R`` (from the static residual of the
     state it held) is applied to the freed dofs as an external load that
-    fades out, ``w(t) R`` with ``w(t) = 1 - smoothstep((t - t_0) / T)``: the
+    fades out, ``w(t) R`` with ``w(t) = 1 - cubic_smoothstep((t - t_0) / T)``: the
     first step starts from the state the condition held, and the body takes
     the load over within ``T`` pseudo-seconds. After it the dofs are free and
     the load leaves no trace in the equilibrium. Used for the hub at the pole
@@ -198,7 +203,7 @@ class ReactionRelease:
     (Fading springs were tried first for the hub: on the 2 x 4 braid squeezed
     in the catheter the hub hardly moves along the axis, so a spring ``k
     w(t)`` kept the whole reaction until ``k w`` fell below that stiffness and
-    released it in the last step of the fade, a 2.5 um jump.)
+    released it in the last step of the fade, a jump.)
 
     Args:
         beam: The wire model.
@@ -213,7 +218,7 @@ class ReactionRelease:
     pattern_version = 0
     adds_entries = True
 
-    def __init__(self, beam, *, dofs: np.ndarray, reaction: np.ndarray, fade_time_s: float) -> None:
+    def __init__(self, beam: Any, *, dofs: np.ndarray, reaction: np.ndarray, fade_time_s: float) -> None:
         if not (np.isfinite(fade_time_s) and fade_time_s > 0):
             raise InputError(f"ReactionRelease: fade_time_s must be a positive number of s, got {fade_time_s!r}")
         dofs = np.asarray(dofs, dtype=np.int64)
@@ -237,7 +242,7 @@ class ReactionRelease:
 
     def weight_at(self, t: float) -> float:
         """``w(t)``: 1 at the release, 0 from ``t0 + T`` on (C1)."""
-        return float(1.0 - smoothstep(np.asarray((t - self.t0) / self.fade_time_s)))
+        return float(1.0 - cubic_smoothstep(np.asarray((t - self.t0) / self.fade_time_s)))
 
     def set_time(self, t: float) -> None:
         """The load's weight at time ``t``."""
@@ -248,7 +253,7 @@ class ReactionRelease:
         return -self.weight * self.reaction
 
     # ------------------------------------------------------------ Contribution
-    def setup(self, solver) -> None:
+    def setup(self, solver: Any) -> None:
         """Global indices of the freed dofs."""
         k = next((i for i, ui in enumerate(solver.u) if ui is self.beam.w), None)
         if k is None:
@@ -263,13 +268,14 @@ class ReactionRelease:
     def add_residual(self, b: PETSc.Vec) -> None:
         """The fading load on the freed rows."""
         if len(self._gdofs) and self.weight > 0.0:
-            b.setValues(self._gdofs.astype(PETSc.IntType), self.load().ravel(), addv=PETSc.InsertMode.ADD_VALUES)
+            rows, vals = self._gdofs.astype(PETSc.IntType), self.load().ravel()
+            b.setValues(rows, vals, addv=PETSc.InsertMode.ADD)  # type: ignore[arg-type]  # (stubs: Sequence, not arrays; enums are int)
         b.assemble()
 
     def add_jacobian(self, A: PETSc.Mat) -> None:
         """Nothing: a prescribed load has no tangent."""
 
-    def sparsity(self):
+    def sparsity(self) -> None:
         """None: no entries."""
         return None
 

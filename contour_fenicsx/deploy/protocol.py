@@ -26,242 +26,65 @@ CATHETER_0027_RADIUS_MM = 0.3429
 class DeploymentParameters:
     """Everything that defines one deployment run (paper values where it has them).
 
+    Lengths in mm, times in pseudo-seconds, forces in N unless the name says
+    otherwise. Why each default is what it is: docs/deploy.md ("Parameters").
+
     Attributes:
         preset: Name of the preset these values came from (for the record).
-        wires_per_layer: Wires in each of the two layers (paper: 72).
-            ``quick``: 8. With 12 its Case I run took 3290-3411 Newton
-            iterations and 10-11 minutes beside other jobs (commits e3c9e64
-            and 05de3a6), over the preset's 5-minute target; with 8, 2908
-            iterations in 4.7 minutes alone on the machine (5.9 beside the
-            MPI test suite), seated at rest (docs/deploy.md, "Measured
-            deployments"; benchmarks/results/deploy_quick_I.json).
-        max_element_length_mm: Longest braid element (resolution).
-        proximal_zone_half_angle_deg: Proximal pole zone of the deployed braid
-            (``BraidParameters.proximal_zone_half_angle_deg``, default 15 there):
-            inside it the wires converge on the hub and wire-wire contact is
-            off. 25 degrees here (about 1.5 mm of wire, the length of a marker
-            band): with 15 and no stiffness-proportional damping the crimped
-            wires of the 2 x 4 braid pile up on the axis just outside the zone
-            and the release stalls; with ``rayleigh_beta_s`` both run, 25
-            about 1.5 times faster (docs/deploy.md).
+        wires_per_layer: Wires in each of the two braid layers (paper: 72).
+        max_element_length_mm: Longest braid element (the resolution).
+        proximal_zone_half_angle_deg: Half-angle of the proximal pole zone, where wire-wire contact is off.
         catheter_radius_mm: Inner radius of the microcatheter lumen.
-        catheter_wall_mm: Catheter wall thickness (rounded tip of half of it).
-        release_height_mm: Catheter tip height above the neck plane, along
-            the neck normal (into the sac), at the start of the blooming.
-        hub_final_offset_mm: Where the hub is driven to by the end of the
-            blooming, along the neck normal from the neck centre (negative:
-            on the vessel side of the neck plane).
-        friction: The paper's friction case of the final seating
-            (``p0 p1 p1d1 p3d1 p5d1 r``).
-        early_mu: Friction coefficient of every pair during crimping,
-            approach and blooming ("low friction in early release").
-        wall_edge_length_mm: Target edge length of the wall mesh of a
-            bundled case (``None``: the case's default; an anatomy folder
-            keeps its own mesh). ``quick``: 1.0 mm, 1054 triangles on Case I
-            instead of 3616 at the default 0.47 mm mean edge: the wall's
-            block held 62 % of the flops of each factorization of the
-            coupled matrix at 0.7 mm (2016 triangles; measured on a
-            Jacobian of the Case I blooming), and 1.0 mm took the Case I
-            ``quick`` run from 0.18 to 0.14 s per Newton iteration of the
-            blooming (docs/deploy.md).
-        rayleigh_alpha_per_s: Device mass-proportional damping (a viscous
-            drag ``alpha rho A`` per unit wire length): the regularization of
-            the quasi-static release.
-        rayleigh_beta_s: Device stiffness-proportional damping ``beta`` (a
-            viscous stress ``beta C`` on the strain rates). 0.01 s: on the way
-            onto the crimped shape the twist of the wires snaps half-way
-            without it (see :mod:`contour_fenicsx.deploy.crimp`), and the
-            settling of the 2 x 12 braid in the catheter failed at its first
-            step down to 3e-7 s without it (``bench_release.py
-            --wires-per-layer 12`` at commit 9b182b6, where only the drive
-            had it); with it the whole crimp takes 126 steps, 64 s
-            (results/release_2x12.json, docs/deploy.md).
-        d1_damping_factor: Multiplies ``rayleigh_alpha_per_s`` for the
-            ``d1`` friction cases (the paper's "added damping").
-        contact_smoothing_wire_radii: Width of the C1 penalty onset
-            (``ContactLaw.smoothing_mm``) in wire radii.
-        wire_wire_penalty_scale, catheter_penalty_scale, wall_penalty_scale:
-            Factors on the default penalties of docs/contact.md. Catheter
-            x 0.1: with x 0.01 the wires near the hub pressed into the
-            retracting catheter tip beyond the penetration bound 1 mm before
-            the end of a free-space retraction (2 x 4 braid). Wire-wire
-            x 0.3 for the ``full`` preset: with x 0.1 the packed legs of a
-            two-rank run reached the bound (0.5 wire radii) at t = 1.2045 s
-            of the blooming and every step was cut; with x 0.3 the same run
-            passed it at 5.1e-3 mm and settled and approached in 65 instead of
-            157 Newton iterations (docs/deploy.md).
-        max_penetration_wire_radii: Converged steps that penetrate deeper
-            (in wire radii) are rejected and cut.
-        axial_step_mm: Largest catheter tip or hub travel per step during
-            approach and blooming. ``quick``: 0.1 mm; on Case I it took the
-            blooming from 387 steps and 3374 Newton iterations to 293 and
-            2894 (the steps of its second half are shorter anyway, set by
-            convergence).
-        crimp_time_s: Duration of the drive onto the crimped shape (stage 0,
-            part one; 40 steps).
-        crimp_settle_time_s: Settling against the catheter after the crimp
-            (stage 0, part two). The reactions of the prescribed centrelines
-            that held the wires on the crimped shape are applied as loads
-            fading out over its first half
-            (:class:`~contour_fenicsx.deploy.grip.ReactionRelease`), so the
-            wires come free gradually (2 x 12: 125 steps and 512 Newton
-            iterations for the whole crimp, against 126 and 536 when they
-            came free at once).
-        settle_time_s, approach_time_s, blooming_time_s,
-            release_time_s: Stage durations (pseudo-seconds).
-        hold_time_s: At the end of the blooming the pusher stops and the
-            device comes to rest with the hub held for this long, before the
-            pole release (0: release at once).
-        release_max_step_fraction: Largest step of the release as a fraction
-            of ``release_time_s`` (steps grow there while Newton converges
-            easily: the overdamped device creeps towards its seat).
-        hub_release_time_s: The pusher lets go of the hub gradually over
-            this time at the start of the pole release: the hub condition's
-            reaction is applied to the freed hub as a load that fades to
-            zero (:class:`~contour_fenicsx.deploy.grip.ReactionRelease`). 0: the
-            condition is removed at once (measured on two ranks, 2 x 4
-            braid: the hub's 4.4 N reaction then came free in one step and
-            Newton failed at every step size down to 4e-6 s).
-        max_release_time_s: Longest final settling before the run counts as
-            not in equilibrium.
-        kinetic_energy_tol_mJ: Equilibrium threshold on the kinetic energy.
-        equilibrium_residual_tol_N: Equilibrium threshold on the 2-norm of
-            the static residual of the final state
-            (:meth:`~contour_fenicsx.deploy.system.DeviceSystem.equilibrium_residual`).
-        newton_rtol: Relative Newton tolerance (on the first residual of the
-            step). With friction the residual of a step in the crimped state
-            stagnates at 1e-4 to 1e-3 of the first one (stick/slip changes
-            between iterations; measured on the 2 x 12 crimp, 21 N first
-            residual, 2e-3 N plateau); without friction it converges.
-        newton_atol_N: Absolute Newton tolerance on the residual 2-norm (N and
-            N mm over all dofs): 10 uN, about 1 % of a wire's contact force in
-            the crimp; below it the contact residual stagnates (measured 7e-5 N
-            on the 2 x 4 crimp) while the state no longer changes.
-        newton_extra_iterations: Newton iterations beyond the 12 of a step
-            while the residual still halves every four iterations
-            (``SolverOptions.extra_iterations``): with the cap on vertex
-            translations the iterates of a blooming step converge linearly
-            (measured on Case I, 2 x 12: all 8 cut steps of the first 2.7 mm
-            of blooming stopped at 12 iterations, some of them still
-            converging). 0: off.
-        dt_min_s: Smallest step before a stage gives up (with a diagnostic).
-        newton_line_search: SNES line search of the coupled Newton solve.
-        max_translation_update_wire_radii: Largest translation of a wire
-            vertex per Newton iteration after the crimp, in wire radii
-            (``DeviceSystem(max_translation_update_mm=...)``; 0: no cap).
-        free_translation_update_wire_radii: The same cap for wire vertices
-            with no contact partner within the search skin
-            (``DeviceSystem(free_translation_update_mm=...)``): one skin
-            half, 1 wire radius, by default; below
-            ``max_translation_update_wire_radii``: the same cap for all.
-        contact_geometric_tangent: Keep the normal force's geometric term
-            (the gap's curvature) in the contact tangent
-            (``ContactOptions.geometric_tangent``). False (default): the
-            Gauss-Newton contact tangent. In the blooming the wires leaving
-            the catheter tip lie side by side in contact, where that term
-            makes the tangent indefinite: Newton proposed updates of 0.1 to
-            1.5 mm for them, the cap on vertex translations cut nearly every
-            update down to 3.75 um, and Newton crawled. Measured on Case I
-            (2 x 12 wires), the 0.05 s of blooming after t = 1.4015 s: 14
-            steps and 93 Newton iterations, 37 of them capped, against 27
-            steps and 281 iterations, 185 capped, with the full tangent. The
-            residual, and so every converged state, is the same.
-        wall_tangent_per_step: Assemble the wall's Jacobian rows at the first
-            Newton iteration of each step and reuse them for the step's other
-            iterations (``SolverOptions.lagged_blocks``: modified Newton on the
-            wall; its residual, and so every converged state, stays exact; the
-            contact couplings are assembled at every iteration). The wall's
-            interior-facet (HHJ) Jacobian cost 61 ms of each assembly on Case I
-            with 2016 triangles, against 16 ms for the 2 x 12 wires. Measured
-            over 0.03 s of the Case I blooming from a partial checkpoint: the
-            same 9 steps and 58 Newton iterations, 17.2 s instead of 22.1 s.
-        freeze_idle_wall: Hold the wall out of the Newton solves while it is
-            at rest and no wire touches it (``DeviceSystem(freeze_idle_wall=...)``,
-            :meth:`~contour_fenicsx.solvers.NonlinearSolver.freeze`): until the
-            device reaches the wall, the wall's block is half the flops of each
-            factorization of the coupled Jacobian (Case I, ``quick``: 2.2e8
-            flops and 1.6e6 factor entries, against 1.1e8 and 8.9e5 without the
-            wall's 3210 unknowns, on a Jacobian of the blooming written out
-            and factorized on its own). A step whose solution touches the wall
-            is solved again with it, so every converged state is one of the
-            coupled system.
-        pole_contact_ramp_mm: Length along the wires over which wire-wire
-            contact fades in next to the pole zones
-            (``ContactOptions.exclusion_ramp_mm``): with on/off contact a
-            crossing that slid out of the distal pole zone during the
-            blooming of a 2 x 4 braid brought a penetration of 0.8 wire radii
-            at once and Newton cycled at every step size.
-        blooming_predictor: Start each Newton solve of the blooming from the
-            last accepted increment scaled to the step
-            (:meth:`~contour_fenicsx.deploy.system.DeviceSystem.predict`).
-        crimp_predictor: Start each Newton solve of the crimp's settling
-            against the catheter (stage 0, part two) from the last accepted
-            increment scaled to the step. There the wires spring out against
-            the lumen as the held shape's reactions fade, and from the
-            committed shape the stiffness-proportional damping force jumps by
-            twice its value: on the `full` device (two ranks) the first
-            residuals grew from 75 to 343 N while the step fell from 1e-4 to
-            1e-5 s, and 7 of its first 25 step attempts diverged.
-        settle_predictor: Start each Newton solve of the settling in the
-            anatomy (stage 1) from the last accepted increment scaled to the
-            step. The crimped device is still creeping there under the
-            stiffness-proportional damping, and from the committed shape the
-            damping force jumps by twice its value (see
-            :meth:`~contour_fenicsx.deploy.system.DeviceSystem.predict`).
-        approach_predictor: Start each Newton solve of the approach from the
-            rigid translation of the device by the hub's increment plus the
-            last increment's deformation (its steps are one rigid translation
-            of device and catheter, with the creep): from the
-            committed state the grip springs meet the hub's prescribed jump,
-            and with the cap on vertex translations per Newton iteration a
-            0.05 mm step needs more than 12 iterations (the step is cut).
-            Case I, 2 x 12: 2 steps and 8 Newton iterations (4.1 s), against
-            8 steps with 4 cuts and 78 iterations (22.5 s) with the
-            last-increment predictor of the blooming.
-        forced_step_residual_N, forced_step_below_s: A step that Newton does
-            not converge at step sizes below ``forced_step_below_s`` is
-            accepted when its residual is at most ``forced_step_residual_N``
-            (``StepperOptions.accept_residual``): the history marks it
-            (``forced``) and ``metrics.json`` counts them. Measured: in
-            the blooming of a 2 x 4 braid the residual cycled between 2.7e-2
-            and 8.8e-2 N at every step size while a point contact 0.8 wire
-            radii deep at the junction of two centreline pieces appeared and
-            vanished between iterates (the piece pair past the junction, which
-            should take it over, gave no record; the cause is open). 0
-            switches it off.
-        newton_stagnation_atol_N: A Newton solve whose residual stagnates
-            below this value counts as converged
-            (``SolverOptions.stagnation_atol``): in the release Newton cycles
-            between two contact states of touching wires with a residual of
-            7e-4 N (2 x 4 braid) and no step size ends the cycle. 0 switches
-            it off. The history records every step's final residual.
-        grip_stiffness_N_per_mm: Stiffness of the catheter's grip on each
-            crimped vertex (:class:`~contour_fenicsx.deploy.grip.CatheterGrip`).
-        grip_ramp_mm: Length before the catheter tip over which the grip
-            fades out.
-        contact_tangent_chunk: Contact slaves per chunk of tangent
-            evaluation (``ContactOptions.tangent_chunk``). When every list
-            fits in one chunk, the residual's contact evaluation computes the
-            tangents too and the Jacobian of the same iterate reuses them
-            (``ContactOptions.tangent_with_residual``): one evaluation per
-            Newton iteration instead of two. The engine's default, 4096,
-            is below the 2 x 72 device's wire segments; with 65536 one
-            blooming step of it (15 Newton iterations, from the checkpoint of
-            ``runs/full-I-v2`` at t = 1.2575 s) spent 16.6 s instead of 25.2 s
-            in contact, with a peak of 2.0 GB (docs/deploy.md).
-        mumps_ordering: MUMPS's fill-reducing ordering of the coupled
-            Jacobian (``SolverOptions.mumps_ordering``). QAMD: its analysis is
-            cheap, and MUMPS analyses anew at most Newton iterations of a
-            contact problem. The ``full`` preset orders with METIS: on a
-            Jacobian of its blooming (125858 unknowns, 3.6e6 nonzeros; the
-            matrix of ``runs/full-I-v2`` at t = 1.2575 s, written out and
-            factorized on its own) QAMD's factors held 9.2e7 entries and took
-            2.6e11 flops, 7.0 s to factorize; METIS's 4.8e7 and 6.0e10 flops,
-            2.2 s, and 2.6 s with its analysis. On the 2 x 12 device (17642
-            unknowns) QAMD is the faster: 74 ms against 130 ms with the
-            analysis, which follows most factorizations (docs/deploy.md).
-        output_every: Write the VTX series every this many accepted steps
-            (and at the end of each stage).
+        catheter_wall_mm: Catheter wall thickness (its tip is rounded with half of it).
+        release_height_mm: Catheter tip height above the neck plane, along the neck normal, when the blooming starts.
+        hub_final_offset_mm: Hub position at the end of the blooming, along the neck normal (negative: vessel side).
+        friction: The paper's friction case of the pole release (``p0 p1 p1d1 p3d1 p5d1 r``).
+        early_mu: Friction coefficient of every pair in the crimp, approach and blooming.
+        wall_edge_length_mm: Wall mesh edge length of a bundled case (``None``: the case's own mesh).
+        rayleigh_alpha_per_s: Device mass-proportional damping, 1/s (the viscous regularization of the release).
+        rayleigh_beta_s: Device stiffness-proportional damping, s.
+        d1_damping_factor: Factor on ``rayleigh_alpha_per_s`` in the ``d1`` friction cases ("added damping").
+        contact_smoothing_wire_radii: Width of the C1 penalty onset, in wire radii.
+        wire_wire_penalty_scale: Factor on the default wire-wire penalty (docs/contact.md).
+        catheter_penalty_scale: Factor on the default wire-catheter penalty.
+        wall_penalty_scale: Factor on the default wire-wall penalty.
+        max_penetration_wire_radii: Converged steps that penetrate deeper, in wire radii, are cut.
+        axial_step_mm: Largest catheter tip or hub travel per step in the approach and the blooming.
+        crimp_time_s: Duration of the drive onto the crimped shape (stage 0, part one).
+        crimp_settle_time_s: Settling against the catheter after the drive (stage 0, part two).
+        settle_time_s: Duration of the settling in the anatomy (stage 1).
+        approach_time_s: Duration of the approach (stage 2).
+        blooming_time_s: Duration of the sheath retraction with the pusher's path (stage 3).
+        release_time_s: One settling period of the pole release (stage 4).
+        hold_time_s: Hold of the hub at its final position after the blooming (0: release at once).
+        max_release_time_s: Longest pole release before the run counts as not in equilibrium.
+        release_max_step_fraction: Largest step of the release, as a fraction of ``release_time_s``.
+        hub_release_time_s: Time over which the hub's reaction fades out at the pole release (0: at once).
+        kinetic_energy_tol_mJ: Equilibrium threshold on the kinetic energy, mJ.
+        equilibrium_residual_tol_N: Equilibrium threshold on the 2-norm of the final static residual.
+        newton_rtol: Relative Newton tolerance (on the step's first residual).
+        newton_atol_N: Absolute Newton tolerance on the residual 2-norm (N and N mm over all dofs).
+        newton_extra_iterations: Newton iterations allowed beyond 12 while the residual still falls (0: off).
+        dt_min_s: Smallest step before a stage gives up.
+        newton_line_search: SNES line search of the coupled Newton solve (``basic bt l2 cp``).
+        blooming_predictor: Start the blooming's Newton solves from the last increment scaled to the step.
+        approach_predictor: Start the approach's Newton solves from the rigid translation by the hub's increment.
+        settle_predictor: Start the settling's Newton solves from the last increment scaled to the step.
+        crimp_predictor: Start the crimp settling's Newton solves from the last increment scaled to the step.
+        pole_contact_ramp_mm: Length over which wire-wire contact fades in next to the pole zones.
+        contact_geometric_tangent: Keep the gap-curvature term in the contact tangent (False: Gauss-Newton).
+        wall_tangent_per_step: Reuse the wall's Jacobian rows of a step's first Newton iteration (modified Newton).
+        freeze_idle_wall: Hold the wall out of the Newton solves while it is at rest and untouched.
+        max_translation_update_wire_radii: Cap on a vertex's translation per Newton iteration, wire radii (0: none).
+        free_translation_update_wire_radii: The same cap for vertices with no contact partner, wire radii.
+        newton_stagnation_atol_N: A Newton solve stagnating below this residual counts as converged (0: off).
+        forced_step_residual_N: Largest residual of a forced (accepted unconverged) step (0: none forced).
+        forced_step_below_s: Only steps shorter than this may be forced.
+        grip_stiffness_N_per_mm: Stiffness of the catheter's grip on each crimped vertex, N/mm.
+        grip_ramp_mm: Length before the catheter tip over which the grip fades out.
+        contact_tangent_chunk: Contact slaves per chunk of tangent evaluation.
+        mumps_ordering: MUMPS's fill-reducing ordering of the coupled Jacobian.
+        output_every: Write the VTX series every this many accepted steps (and at the end of each stage).
     """
 
     preset: str = "quick"
@@ -392,17 +215,8 @@ PRESETS: dict[str, DeploymentParameters] = {
                                   wall_edge_length_mm=1.0, axial_step_mm=0.1),
     "standard": DeploymentParameters(preset="standard", wires_per_layer=36, max_element_length_mm=0.3,
                                      catheter_radius_mm=CATHETER_0027_RADIUS_MM),
-    # 2 x 72 wires x 2 passes of 30 um in the lumen: 0.20 mm^2 of wire in the 0.22 mm^2 lumen of a
-    # 0.021" catheter (packing 0.9, impossible); the 0.027" catheter gives 0.55.
-    # The full device's nine rings of crimped legs press on the catheter together: with the catheter penalty x 0.1
-    # the wire-catheter penetration crept to its bound (0.5 wire radii) in the settling and the approach's steps
-    # fell to 1e-5 s; with x 1 Newton stalled at 0.1-0.17 N (contact states of the 144 packed wires), above the
-    # 1e-2 N stagnation acceptance; with both changes the approach took 2 steps (docs/deploy.md). The wire-wire
-    # penalty x 0.3: with x 0.1 its packed legs reached the penetration bound in the blooming of a two-rank run.
-    # Vertex translations near contact capped at 0.5 wire radii per Newton iteration: from one partial checkpoint
-    # of the blooming (t = 1.2462 s), the steps to t = 1.3101 s took 155 Newton iterations against 197 with 0.25
-    # (and 2 cut steps) and 140 with 1.0, at the same largest penetration (docs/deploy.md); 0.5 keeps two
-    # approaching wires from closing more than one radius between two contact evaluations.
+    # the full device: the 0.027" catheter its 2 x 72 wires fit in, and the contact and Newton settings of
+    # its packed wires (docs/deploy.md, "Parameters")
     "full": DeploymentParameters(preset="full", wires_per_layer=72, max_element_length_mm=0.3,
                                  catheter_radius_mm=CATHETER_0027_RADIUS_MM, catheter_penalty_scale=1.0,
                                  newton_stagnation_atol_N=0.2, mumps_ordering="metis",

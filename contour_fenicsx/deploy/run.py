@@ -14,47 +14,30 @@ status 75).
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import gc
-import json
 import logging
-import shutil
 import signal
 import threading
 import time
+from dataclasses import fields
 from pathlib import Path
+from typing import Any
 
+from contour_fenicsx.anatomy import get_anatomy
+from contour_fenicsx.deploy.driver import Deployment
+from contour_fenicsx.deploy.protocol import DeploymentParameters, preset
+from contour_fenicsx.deploy.resume import prepare_checkpoint_folder
 from contour_fenicsx.errors import InputError
-from contour_fenicsx.io.results import atomic_write_json
+from contour_fenicsx.io.deploy_output import DeploymentOutput
 from contour_fenicsx.log import get_logger
 
-#: File in the checkpoint folder with the parameters the checkpoints were written with.
-PARAMETERS_FILE = "parameters.json"
-#: Parameters that only the pole release uses: a run resumed before the release may change them (the
-#: paper's friction study: one blooming, then the release under each friction case).
-RELEASE_ONLY = frozenset({"friction", "d1_damping_factor", "release_time_s", "max_release_time_s",
-                          "release_max_step_fraction", "kinetic_energy_tol_mJ", "equilibrium_residual_tol_N",
-                          "hub_release_time_s"})
-#: Parameters of the linear algebra alone (how the Newton systems are factorized, how the contact tangents are
-#: evaluated): they change no converged state beyond round-off, so a run may resume with other values at any
-#: stage (e.g. checkpoints written before these parameters existed).
-LINEAR_ALGEBRA_ONLY = frozenset({"mumps_ordering", "contact_tangent_chunk"})
-#: Safeguards and initial guesses of the Newton iterations (how far one iteration may move a wire vertex, where
-#: it starts): they change the path of the iterates, not the equations that a converged step satisfies, so a run
-#: may resume with other values at any stage (a long run that is found to need fewer iterations need not start
-#: again). The change is logged.
-NEWTON_PATH_ONLY = frozenset({"max_translation_update_wire_radii", "free_translation_update_wire_radii",
-                              "crimp_predictor", "settle_predictor", "approach_predictor", "blooming_predictor"})
 
-
-def parse_overrides(items: list[str]) -> dict:
+def parse_overrides(items: list[str]) -> dict[str, Any]:
     """``["name=value", ...]`` -> ``{name: value}`` with each value converted to its field's type."""
-    from dataclasses import fields
-
-    from contour_fenicsx.deploy.protocol import DeploymentParameters
-
     types = {f.name: f.type for f in fields(DeploymentParameters)}
-    out = {}
+    out: dict[str, Any] = {}
     for item in items or []:
         name, sep, value = item.partition("=")
         name = name.strip()
@@ -78,57 +61,19 @@ def parse_overrides(items: list[str]) -> dict:
     return out
 
 
-def parameters_from_args(args):
+def parameters_from_args(args: argparse.Namespace) -> DeploymentParameters:
     """The :class:`~contour_fenicsx.deploy.protocol.DeploymentParameters` of the command line."""
-    from contour_fenicsx.deploy.protocol import preset
-
     over = parse_overrides(getattr(args, "overrides", []))
     for k, v in (("wires_per_layer", args.wires_per_layer), ("friction", args.friction),
                  ("release_height_mm", args.release_height)):
         if v is not None:
             over[k] = v
     params = preset(args.preset, **over)  # (preset() passes over None values: options not given)
-    unset = {k: None for k, v in over.items() if v is None}  # --set NAME=none: back to the default of None
+    unset: dict[str, Any] = {k: None for k, v in over.items() if v is None}  # --set NAME=none: back to the default of None
     return dataclasses.replace(params, **unset) if unset else params
 
 
-def _prepare_checkpoints(folder: Path, params, *, resume: bool, comm) -> None:
-    """Start a fresh checkpoint folder, or check that a resumed one matches the parameters (collective)."""
-    error = None
-    if comm.rank == 0:
-        saved = folder / PARAMETERS_FILE
-        if resume:
-            if not saved.is_file():
-                error = f"--resume: no checkpoints in {folder}; run without --resume to start"
-            else:
-                old = json.loads(saved.read_text())
-                new = params.as_dict()
-                diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
-                physics = [k for k in diff if k not in LINEAR_ALGEBRA_ONLY | NEWTON_PATH_ONLY]
-                release_done = (folder / "release.json").is_file() or (folder / "release.partial.json").is_file()
-                if physics and (release_done or not set(physics) <= RELEASE_ONLY):
-                    error = (f"--resume: the checkpoints in {folder} were written with other parameters ("
-                             + ", ".join(f"{k}: {old.get(k)!r} there, {new.get(k)!r} now" for k in physics)
-                             + "); use the same options or start again without --resume"
-                             + (" (parameters of the pole release alone may change while the release has "
-                                "no checkpoint, partial ones included: delete checkpoints/release.* to rerun it)"
-                                if set(physics) <= RELEASE_ONLY else ""))
-                elif diff:
-                    get_logger("deploy").warning(
-                        "deploy: resumed with other settings: "
-                        + ", ".join(f"{k} {old.get(k)!r} -> {new.get(k)!r}" for k in diff))
-                    atomic_write_json(saved, new)
-        else:
-            if folder.exists():
-                shutil.rmtree(folder)
-            folder.mkdir(parents=True)
-            atomic_write_json(saved, params.as_dict())
-    error = comm.bcast(error, root=0)
-    if error:
-        raise InputError(error)
-
-
-def _stop_on_sigterm(dep):
+def _stop_on_sigterm(dep: Deployment) -> Any:
     """Let SIGTERM stop ``dep`` after its current step, with a partial checkpoint; return the old handler.
 
     ``None`` (nothing installed) outside the main thread, where Python cannot set signal handlers.
@@ -136,19 +81,15 @@ def _stop_on_sigterm(dep):
     if threading.current_thread() is not threading.main_thread():
         return None
 
-    def handler(signum, frame):
+    def handler(signum: int, frame: Any) -> None:
         dep.stop_requested = True
         get_logger("deploy").warning("deploy: SIGTERM: stopping after the current step (partial checkpoint)")
 
     return signal.signal(signal.SIGTERM, handler)
 
 
-def run_from_cli(args, *, out, comm) -> dict:
+def run_from_cli(args: argparse.Namespace, *, out: Any, comm: Any) -> dict:
     """Run the staged deployment of ``args`` into ``out`` (a :class:`~contour_fenicsx.io.ResultDir`)."""
-    from contour_fenicsx.anatomy import get_anatomy
-    from contour_fenicsx.deploy.driver import Deployment
-    from contour_fenicsx.io.deploy_output import DeploymentOutput
-
     if out is None:
         raise InputError("deploy needs --out DIR")
     every = getattr(args, "checkpoint_every", 600.0)
@@ -163,7 +104,7 @@ def run_from_cli(args, *, out, comm) -> dict:
         get_logger().addHandler(handler)
     try:
         ck = out.live("checkpoints")
-        _prepare_checkpoints(ck, params, resume=args.resume, comm=comm)
+        prepare_checkpoint_folder(ck, params, resume=args.resume, comm=comm)
         edge = params.wall_edge_length_mm
         if args.anatomy:
             if "wall_edge_length_mm" in parse_overrides(getattr(args, "overrides", [])):

@@ -22,6 +22,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from mpi4py import MPI
@@ -29,6 +30,7 @@ from mpi4py import MPI
 from contour_fenicsx.contact import CatheterLumen, ContactContribution, ContactOptions, SurfaceBody, WireBody
 from contour_fenicsx.contact.laws import WIRE_WALL, WIRE_WIRE, ContactLaws
 from contour_fenicsx.deploy.grip import ReactionRelease
+from contour_fenicsx.deploy.options import coupled_solver_options
 from contour_fenicsx.errors import InputError
 from contour_fenicsx.solvers import NonlinearSolver, SolveReport, SolverOptions
 from contour_fenicsx.tags import DISTAL_POLE, HUB, PROXIMAL_POLE
@@ -56,8 +58,7 @@ class StepInfo:
 #: Largest factor by which :meth:`DeviceSystem.predict` extrapolates the last increment.
 MAX_EXTRAPOLATION = 2.0
 #: A wall whose unknowns changed by at most this much (max norm, mm and rad) over the last step counts as at rest
-#: (:meth:`DeviceSystem.step` may then freeze it). An untouched wall moves by round-off (1e-12 mm for a sphere
-#: around a squeezed braid in the tests).
+#: (:meth:`DeviceSystem.step` may then freeze it). An untouched wall moves by round-off only.
 WALL_REST_TOL = 1e-9
 
 
@@ -93,24 +94,20 @@ class DeviceSystem:
             nothing within the contact search's skin, two wire radii), when
             larger than ``max_translation_update_mm`` (0: the same cap for
             every vertex). Such a vertex cannot jump across a contact state
-            in one iteration, and the fixed cap only slowed the blooming
-            front: on Case I (2 x 12) the largest residuals of the steps cut
-            after 12 iterations sat at the distal fold, 1.7-2.2 mm ahead of
-            the catheter tip, with no contact record (the pole zone).
+            in one iteration, and the fixed cap only slows the blooming
+            front (docs/deploy.md).
         predictor: Start Newton from the last accepted increment scaled to
-            the step (see :meth:`predict`). Off by default: in the crimp of a
-            2 x 4 braid (catheter radius 1.5 mm) Newton started from the
-            prediction fell into 2-cycles (residual alternating between two
-            values down to steps of 1e-7) where the same step started from
-            the committed state converged quadratically (6.6e-3, 1.5e-9,
-            2.7e-12 N).
+            the step (see :meth:`predict`). Off by default: Newton started
+            from the prediction can fall into 2-cycles where the same step
+            started from the committed state converges quadratically
+            (docs/deploy.md).
     """
 
-    def __init__(self, beam, *, wire_tags, vertex_tags, wire_radius_mm: float, catheter: CatheterLumen,
-                 laws: ContactLaws, wall=None, hub_path: Path3, catheter_path: Callable[[float], tuple],
+    def __init__(self, beam: Any, *, wire_tags: Any, vertex_tags: Any, wire_radius_mm: float, catheter: CatheterLumen,
+                 laws: ContactLaws, wall: Any = None, hub_path: Path3, catheter_path: Callable[[float], tuple],
                  max_penetration_mm: float, solver_options: SolverOptions | None = None,
                  contact_options: ContactOptions | None = None, wall_activation: bool = True,
-                 prefix: str = "deploy_", predictor: bool = False, grip=None,
+                 prefix: str = "deploy_", predictor: bool = False, grip: Any = None,
                  max_translation_update_mm: float = 0.0, free_translation_update_mm: float = 0.0,
                  freeze_idle_wall: bool = False) -> None:
         self.beam = beam
@@ -119,11 +116,12 @@ class DeviceSystem:
         self.releases: list[ReactionRelease] = []
         self.max_translation_update_mm = float(max_translation_update_mm)
         self.free_translation_update_mm = float(free_translation_update_mm)
-        self._trans_local = None
+        self._trans_local: np.ndarray | None = None
+        self._wire_gid_owned = np.zeros(0, dtype=np.int64)
         self.use_predictor = bool(predictor)
         #: With :attr:`use_predictor`: predict a rigid translation by the hub's increment (see :meth:`predict`).
         self.rigid_prediction = False
-        self._last_increment = None
+        self._last_increment: dict | None = None
         self.wall = wall
         #: Hold an idle wall out of the Newton solves (see :meth:`step`).
         self.freeze_idle_wall = bool(freeze_idle_wall) and wall is not None
@@ -174,33 +172,15 @@ class DeviceSystem:
         return self.options_for(self.beam)
 
     @staticmethod
-    def options_for(beam) -> SolverOptions:
-        """The beam's tolerances on an AIJ matrix factorized by MUMPS (contact needs both).
-
-        A Newton iteration whose residual grows 1000-fold stops the solve
-        (the stepper cuts the step): diverging iterates of soft wires in
-        contact reach positions far outside the device, where a candidate
-        rebuild costs seconds (measured: 1.2 s instead of 5 ms per rebuild
-        for the 2 x 12 crimp).
-        MUMPS factorizes the Jacobian's nonzeros only
-        (``SolverOptions.factor_nonzeros_only``): most contact entries of the
-        pattern are pairs of the search skin out of contact. That pattern
-        changes at most Newton iterations as contacts come and go, and MUMPS
-        analyses each new one, so the ordering is QAMD, whose analysis is
-        cheap (``SolverOptions.mumps_ordering``: in the Case I blooming,
-        analysis plus factorization took 34 % less time than with METIS with
-        2 x 12 wires and 28 % less with 2 x 36).
-        """
-        b = beam.default_solver_options()
-        return SolverOptions(linear_solver="mumps", matrix_type="aij", atol=max(b.atol, 1e-11), rtol=1e-9,
-                             update_atol=b.update_atol, max_iterations=12, line_search="basic",
-                             divergence_tolerance=1e3, factor_nonzeros_only=True, mumps_ordering="qamd")
+    def options_for(beam: Any) -> SolverOptions:
+        """:func:`~contour_fenicsx.deploy.options.coupled_solver_options` of the beam's own options."""
+        return coupled_solver_options(beam.default_solver_options())
 
     def _make_solver(self) -> NonlinearSolver:
         beam = self.beam
         Fb, Jb = beam.forms(beam.mode)
         opts = self._solver_options or self.default_solver_options()
-        contributions = [self.contact] + ([self.grip] if self.grip is not None else []) + list(self.releases)
+        contributions: list[Any] = [self.contact] + ([self.grip] if self.grip is not None else []) + list(self.releases)
         if self.wall is None:
             F, u, J, bcs = [Fb], [beam.w], [[Jb]], list(beam.bcs)
         else:
@@ -210,12 +190,19 @@ class DeviceSystem:
             J = [[Jb, None], [None, w.jacobian_form(dynamic=True)]]
             bcs = list(beam.bcs) + list(w.bcs)
             contributions += w.contributions()
-        limiter = self._limit_update if self.max_translation_update_mm > 0 else None
+        limiter = self.update_scale if self.max_translation_update_mm > 0 else None
         return NonlinearSolver(F, u, J=J, bcs=bcs, contributions=contributions, options=opts,
                                prefix=f"{self.prefix}{id(self)}_", update_limiter=limiter)
 
-    def _limit_update(self, y) -> float:
-        """Scale factor keeping every wire vertex's translation per Newton iteration below its cap (collective)."""
+    def update_scale(self, y: Any) -> float:
+        """Scale factor keeping every wire vertex's translation per Newton iteration below its cap (collective).
+
+        Args:
+            y: A Newton update of the solver's unknowns (PETSc vector).
+
+        Returns:
+            The factor (at most 1) the solver applies to ``y``.
+        """
         body = self.wires
         own = body.n_owned_nodes
         if self._trans_local is None:
@@ -224,8 +211,9 @@ class DeviceSystem:
             gd = self.solver.layout.global_index[k][body.node_dofs[:own]]
             self._trans_local = (gd - lo).astype(np.int64)
             self._wire_gid_owned = self.contact.body_node_ids(body)[:own]
+        trans = self._trans_local
         a = y.getArray(readonly=True)
-        d = np.linalg.norm(a[self._trans_local], axis=1) if len(self._trans_local) else np.zeros(0)
+        d = np.linalg.norm(a[trans], axis=1) if len(trans) else np.zeros(0)
         cap, free_cap = self.max_translation_update_mm, self.free_translation_update_mm
         if free_cap > cap:
             near = self.contact.nodes_near_contact()[self._wire_gid_owned]
@@ -259,15 +247,18 @@ class DeviceSystem:
         self.beam.clear_conditions()
         self.hub_held = False
         if fade_time_s > 0:
+            assert reaction is not None and t is not None
             self.releases.append(ReactionRelease(self.beam, dofs=dofs, reaction=reaction, fade_time_s=fade_time_s))
             self.releases[-1].start(t)
         self._rebuild_solver()
 
     def fade_out_reactions(self, vertices: np.ndarray, reaction: np.ndarray, *, t: float,
                            fade_time_s: float) -> None:
-        """Apply ``reaction`` ``(n, 3)`` on the translations of the owned local ``vertices`` as a load fading out
-        over ``fade_time_s`` from ``t`` (the reaction of a removed condition, e.g. the crimp's prescribed
-        centrelines); rebuilds the solver.
+        """Apply a removed condition's reaction as a load fading out from ``t`` over ``fade_time_s``.
+
+        ``reaction`` ``(n, 3)`` acts on the translations of the owned local
+        ``vertices`` (e.g. the reaction of the crimp's prescribed
+        centrelines). Rebuilds the solver.
         """
         vertices = np.asarray(vertices, dtype=np.int64)
         if np.any(vertices >= self.beam.owned_vertices) or np.any(self._hub_mask[vertices] & self.hub_held):
@@ -296,9 +287,11 @@ class DeviceSystem:
                 "releases": [r.snapshot() for r in self.releases]}
 
     def checkpoint_state(self) -> dict:
-        """What a checkpoint file keeps: the :meth:`snapshot` and the contact search's own state
-        (:meth:`~contour_fenicsx.contact.engine.ContactContribution.search_state`), so that a run resumed inside
-        a stage takes the steps of the run that wrote it.
+        """What a checkpoint file keeps: the :meth:`snapshot` and the contact search's own state.
+
+        With the search state
+        (:meth:`~contour_fenicsx.contact.engine.ContactContribution.search_state`)
+        a run resumed inside a stage takes the steps of the run that wrote it.
         """
         return dict(self.snapshot(), search=self.contact.search_state())
 
@@ -336,6 +329,20 @@ class DeviceSystem:
         for r in self.releases:
             r.set_time(t)
 
+    @property
+    def last_increment(self) -> dict | None:
+        """The last accepted step's increment, which :meth:`predict` extrapolates (``None`` before the first).
+
+        Keys: ``dt``; ``u`` and ``theta``, ``(n_nodes, 3)`` translations and
+        rotation increments of the beam; ``wall``, the wall unknown's, with a wall.
+        Settable (e.g. to predict from a given increment).
+        """
+        return self._last_increment
+
+    @last_increment.setter
+    def last_increment(self, inc: dict | None) -> None:
+        self._last_increment = inc
+
     def predict(self, dt: float, *, t: float | None = None) -> None:
         """Initial guess of Newton: the last committed increment, scaled to ``dt``.
 
@@ -354,18 +361,17 @@ class DeviceSystem:
         (``u = u_n``), the Newmark-consistent strain rates are about
         ``-Gamma_dot_n``, the committed rates reversed, and the
         stiffness-proportional damping (``beta_s``) turns that into a force
-        jump of twice its committed value. The crimped 2 x 72 device still
-        creeps with that damping when the anatomy stage starts; its steps began
-        from residuals of 240-530 N from the committed shape, 44 N from the
-        rigid translation alone and 8.7 N with the deformation kept (one
-        approach step of 1.6e-3 s, docs/deploy.md).
+        jump of twice its committed value. The crimped device still creeps
+        with that damping when the anatomy stages start, and its steps begin
+        far closer to balance with the deformation kept than from the
+        committed shape or the rigid translation alone (docs/deploy.md).
 
         The extrapolation factor ``dt / dt_last`` is capped at
         :data:`MAX_EXTRAPOLATION`: within a stage steps grow by at most 1.5
         per step, but the first step of a stage can be hundreds of times
         longer than the last one of the stage before (a short last step that
-        ends the stage at its time), and the settled `quick` device's approach
-        then started from 81 N instead of a few newtons.
+        ends the stage at its time), and an uncapped extrapolation then starts
+        the next stage far from balance.
         """
         b = self.beam
         w = b.w.x.array.reshape(-1, 6)
@@ -374,6 +380,7 @@ class DeviceSystem:
         rigid = self.rigid_prediction and t is not None
         if inc is None:
             if rigid:
+                assert t is not None
                 w[:, :3] = un + self._hub_increment(t - dt, t)
                 w[:, 3:] = 0.0
                 if self.wall is not None:
@@ -383,6 +390,7 @@ class DeviceSystem:
         wall_ratio = 0.0 if self._wall_frozen else ratio  # a frozen wall stays exactly where it is
         shift = np.zeros(3)
         if rigid:  # the hub's increment now, in place of its scaled part of the last increment
+            assert t is not None
             t_n = t - dt
             shift = self._hub_increment(t_n, t) - ratio * self._hub_increment(t_n - inc["dt"], t_n)
         w[:, :3] = un + shift[None, :] + ratio * inc["u"]
@@ -552,10 +560,8 @@ class DeviceSystem:
         The mean velocity of a step is its increment over its length. The
         Newmark velocity of an implicit step is not a measure of rest: with
         steps far longer than the wires' periods it alternates in sign from
-        step to step and decays only by ``rho_inf`` (0.9) per step (measured
-        on the 2 x 4 release with friction: 1.2e-8 mJ while the hub moved
-        5 um in the whole release). Before the first step: the committed
-        (Newmark) velocities.
+        step to step and decays only by ``rho_inf`` (0.9) per step. Before the
+        first step: the committed (Newmark) velocities.
         """
         inc = self._last_increment
         if inc is None:
@@ -593,9 +599,12 @@ class DeviceSystem:
         return math.sqrt(self.comm.allreduce(total, op=MPI.SUM))
 
     def static_residual_beam(self, *, nodal_forces: np.ndarray | None = None) -> np.ndarray:
-        """The beam's rows of the static residual (local dofs, nothing masked): internal forces minus contact,
-        plus the catheter's grip and the fading reaction loads (collective). ``nodal_forces``: the contact's
-        :meth:`~contour_fenicsx.contact.ContactContribution.nodal_forces` if already at hand.
+        """The beam's rows of the static residual (local dofs, nothing masked; collective).
+
+        Internal forces minus contact, plus the catheter's grip and the
+        fading reaction loads. ``nodal_forces``: the contact's
+        :meth:`~contour_fenicsx.contact.ContactContribution.nodal_forces` if
+        already at hand.
         """
         beam = self.beam
         f = self.contact.nodal_forces() if nodal_forces is None else nodal_forces
@@ -616,7 +625,7 @@ class DeviceSystem:
         """Local indices of the owned beam vertices other than the hub."""
         return np.flatnonzero(~self._hub_mask[: self.beam.owned_vertices])
 
-    def info(self, rec) -> StepInfo:
+    def info(self, rec: Any) -> StepInfo:
         """History values of the last committed step (collective)."""
         st = self.last_state if self.last_state is not None else self.contact.state()
         s = st.summary

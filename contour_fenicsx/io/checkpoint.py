@@ -22,7 +22,7 @@ from contour_fenicsx.errors import InputError
 from contour_fenicsx.io.results import atomic_write_bytes, to_jsonable
 
 
-def vertex_keys(V) -> np.ndarray:
+def vertex_keys(V: Any) -> np.ndarray:
     """Input (original) geometry-node index of each owned dof block of a P1 space."""
     mesh = V.mesh
     if V.element.basix_element.degree != 1 or V.element.basix_element.discontinuous:
@@ -36,14 +36,14 @@ def vertex_keys(V) -> np.ndarray:
     return keys[: V.dofmap.index_map.size_local]
 
 
-def cell_keys(mesh) -> np.ndarray:
+def cell_keys(mesh: Any) -> np.ndarray:
     """Original index of each owned cell."""
     tdim = mesh.topology.dim
     n = mesh.topology.index_map(tdim).size_local
     return np.asarray(mesh.topology.original_cell_index[:n], dtype=np.int64)
 
 
-def _gather_sorted(comm, keys: np.ndarray, values: np.ndarray):
+def _gather_sorted(comm: Any, keys: np.ndarray, values: np.ndarray) -> tuple[Any, Any]:
     allk = comm.gather(keys, root=0)
     allv = comm.gather(values, root=0)
     if comm.rank != 0:
@@ -54,7 +54,7 @@ def _gather_sorted(comm, keys: np.ndarray, values: np.ndarray):
     return k[order], v[order]
 
 
-def _function_blocks(f) -> np.ndarray:
+def _function_blocks(f: Any) -> np.ndarray:
     V = f.function_space
     bs = V.dofmap.index_map_bs
     n = V.dofmap.index_map.size_local
@@ -63,7 +63,7 @@ def _function_blocks(f) -> np.ndarray:
 
 def save_checkpoint(
     path: str | Path,
-    comm,
+    comm: Any,
     *,
     vertex_fields: Mapping[str, Any] | None = None,
     cell_fields: Mapping[str, tuple[Any, np.ndarray]] | None = None,
@@ -98,7 +98,7 @@ def save_checkpoint(
             out[f"a:{name}"] = np.asarray(a)
         out["meta"] = np.frombuffer(json.dumps(to_jsonable(dict(meta or {}))).encode(), dtype=np.uint8)
         buf = io.BytesIO()
-        np.savez(buf, **out)
+        np.savez(buf, **out)  # type: ignore[arg-type]  # (numpy stubs take the dict for the allow_pickle flag)
         atomic_write_bytes(path, buf.getvalue())
     comm.barrier()
 
@@ -113,7 +113,7 @@ def _lookup(stored_keys: np.ndarray, stored_values: np.ndarray, keys: np.ndarray
 
 def load_checkpoint(
     path: str | Path,
-    comm,
+    comm: Any,
     *,
     vertex_fields: Mapping[str, Any] | None = None,
     cell_fields: Mapping[str, Any] | None = None,
@@ -121,6 +121,8 @@ def load_checkpoint(
     """Read a checkpoint written by :func:`save_checkpoint` (collective).
 
     Args:
+        path: The ``.npz`` file.
+        comm: Communicator of the meshes.
         vertex_fields: Name -> P1 Function to fill (owned dofs set, ghosts updated).
         cell_fields: Name -> mesh; the owned cells' rows are returned.
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import io
 from pathlib import Path
+from typing import Any
 
 import dolfinx
 import numpy as np
@@ -33,20 +34,22 @@ def history_csv(rows: list[dict]) -> str:
 
 
 class DeploymentOutput:
-    """VTX (ADIOS2 BP) series ``crimp.bp`` (stage 0, braid frame), ``device.bp`` and
-    ``wall.bp`` (stages 1-4, anatomy frame) plus ``history.csv``.
+    """The deployment's VTX (ADIOS2 BP) series and ``history.csv``.
+
+    ``crimp.bp`` (stage 0, braid frame), ``device.bp`` and ``wall.bp``
+    (stages 1-4, anatomy frame).
 
     Args:
         out: The :class:`~contour_fenicsx.io.ResultDir`.
         comm: Communicator.
     """
 
-    def __init__(self, out, *, comm) -> None:
+    def __init__(self, out: Any, *, comm: Any) -> None:
         self.out = out
         self.comm = comm
         self.rows: list[dict] = []
-        self._writers = {}
-        self._fields = {}
+        self._writers: dict[str, dolfinx.io.VTXWriter] = {}
+        self._fields: dict[str, dolfinx.fem.Function] = {}
 
     def step(self, stage: str, row: dict) -> None:
         """One accepted step's history row."""
@@ -56,24 +59,25 @@ class DeploymentOutput:
         """The history of the stages a resumed run does not repeat."""
         self.rows = list(rows)
 
-    def stage_done(self, record) -> None:
+    def stage_done(self, record: Any) -> None:
         """End of a stage: the history so far is written (a running run shows it)."""
         self.write_history()
 
     def write_history(self) -> Path:
+        """Write ``history.csv`` (collective); return its path."""
         p = self.out.file("history.csv")
         if self.comm.rank == 0:
             atomic_write_text(p, history_csv(self.rows))
         self.comm.barrier()
         return p
 
-    def _writer(self, name: str, fields):
+    def _writer(self, name: str, fields: list[Any]) -> dolfinx.io.VTXWriter:
         if name not in self._writers:
             path = self.out.file(f"{name}.bp")
             self._writers[name] = dolfinx.io.VTXWriter(self.comm, str(path), fields, engine="BP4")
         return self._writers[name]
 
-    def snapshot(self, stage: str, t: float, dep) -> None:
+    def snapshot(self, stage: str, t: float, dep: Any) -> None:
         """Write the device displacement and the wall displacement at time ``t``."""
         beam = dep.system.beam
         wall = dep.wall

@@ -13,6 +13,7 @@ logs) write into :meth:`ResultDir.live`, one file at a time with
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -27,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from contour_fenicsx.errors import InputError
+
 MANIFEST = "manifest.json"
 
 
@@ -36,8 +39,6 @@ def to_jsonable(obj: Any) -> Any:
     Non-finite floats become ``None`` (JSON has no NaN); this is documented in
     every output that can contain them.
     """
-    import dataclasses
-
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return to_jsonable(dataclasses.asdict(obj))
     if isinstance(obj, Mapping):
@@ -120,9 +121,8 @@ class ResultDir:
         if comm is not None:
             staging, error = comm.bcast((staging, error), root=0)
         if error:
-            from contour_fenicsx.errors import InputError
-
             raise InputError(error)
+        assert staging is not None
         self.staging: Path = staging
         self._done = False
         self.t0 = time.time()
