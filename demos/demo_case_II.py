@@ -1,11 +1,12 @@
 """Deploying the Contour device in Case II, a terminal aneurysm on a basilar-tip-like bifurcation.
 
-A literate demo: read it top to bottom; each step is a function that the
-``main`` at the end calls in order. It builds the bundled Case II anatomy,
-explains its neck and the release height, sets up the deployment parameters
-from a preset, runs the staged deployment (crimp into the catheter, settle,
-approach, blooming, pole release) and prints the neck and seating metrics
-with what they mean.
+A literate demo in jupytext's percent format (``# %%`` cells): it builds the
+bundled Case II anatomy, explains its neck, its daughter branches and the
+release height, runs the staged deployment with the
+:class:`~contour_fenicsx.deploy.Deployment` class and reports the
+metrics with what they mean. ``demo_case_I.py`` explains the stages and the
+metrics at more length; this demo dwells on what a terminal aneurysm
+changes.
 
 Run from the repository root, serially or on two MPI ranks::
 
@@ -13,9 +14,10 @@ Run from the repository root, serially or on two MPI ranks::
     .venv/bin/mpiexec -n 2 .venv/bin/python demos/demo_case_II.py --fast
     .venv/bin/python demos/demo_case_II.py
 
-``--fast`` (2 x 4 wires, the stages up to the approach) takes well under a
-minute; the last command is the whole ``quick`` deployment (2 x 8 wires;
-its Case II run is in benchmarks/results/deploy_quick_II.json). Results go to ``--out`` (default ``runs/demo_case_II``).
+``--fast`` (2 x 4 wires, the stages up to the approach) is the quick look;
+the last command is the whole ``quick`` deployment (2 x 8 wires; its Case II
+run is in benchmarks/results/deploy_quick_II.json). Results go to ``--out``
+(default ``runs/demo_case_II``).
 """
 
 # %% [markdown]
@@ -23,31 +25,28 @@ its Case II run is in benchmarks/results/deploy_quick_II.json). Results go to ``
 #
 # A 3.2 mm parent artery ends in a junction from which two 2.6 mm daughter
 # branches leave sideways (a T, like the basilar tip and the posterior
-# cerebral arteries); the sac (a 7.4 mm sphere) sits on top, on the parent's
-# axis. This is the configuration intrasaccular devices such as the Contour
-# are made for: the catheter comes straight up the parent artery into the
-# sac, coaxial with it.
+# cerebral arteries); the sac (a 7.4 mm sphere) sits on top, on the
+# parent's axis. This is the configuration intrasaccular devices such as the
+# Contour are made for: the catheter comes straight up the parent artery
+# into the sac, coaxial with it.
 #
-# The demo uses the package's public pieces: `contour_fenicsx.anatomy` for
-# the geometry, `contour_fenicsx.deploy.protocol` for the parameters and
-# `contour_fenicsx.cli.main` for the deployment (why that and not the
-# `Deployment` class is explained in `demos/_demo_support.py`,
-# `run_deployment`). The helpers shared by all demos (options, geometry
-# figures, the interpretation of the metrics) are in that file too.
+# The demo calls the package's Python API (`contour_fenicsx.anatomy`,
+# `contour_fenicsx.deploy` and its `Deployment` class); `_demo_support.py`
+# next to this file holds the options, the neck figures, the result folder
+# and the report that all demos share.
 
+# %%
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-if str(HERE) not in sys.path:  # the demos' shared helpers (demos/_demo_support.py) sit next to this file
-    sys.path.insert(0, str(HERE))
+import _demo_support as demo
+import numpy as np
+from mpi4py import MPI
 
-import _demo_support as demo  # noqa: E402
-
-from contour_fenicsx.anatomy import Anatomy, get_anatomy, save_anatomy  # noqa: E402
-from contour_fenicsx.deploy.protocol import DeploymentParameters  # noqa: E402
+from contour_fenicsx.anatomy import Anatomy, get_anatomy, save_anatomy
+from contour_fenicsx.deploy import Deployment, DeploymentParameters
+from contour_fenicsx.errors import ContourError
 
 CASE = "II"
 
@@ -55,15 +54,15 @@ CASE = "II"
 # ## 1. The anatomy
 #
 # `get_anatomy("II")` generates the case with gmsh on rank 0 (or reads it
-# from the user cache) and broadcasts it. The `quick` preset meshes the
-# bundled walls with 0.7 mm edges instead of the 0.5 mm default (the wall
-# was half of every factorization of the coupled system), so the demo asks
-# for the preset's edge length: the same call the command line makes, the
-# same mesh the deployment will use. A copy goes to `OUT/anatomy/`
-# (`wall.vtp` opens in ParaView).
+# from the user cache) and broadcasts it; the wall is meshed with the
+# preset's `wall_edge_length_mm`, as `contour-fenicsx deploy --case II`
+# does. Its open ends are outlets 101, 102, 103 (by decreasing diameter):
+# the parent artery's end, where the catheter comes from, and the two
+# daughter branches. A copy goes to `OUT/anatomy/`.
 
 
-def build_anatomy(params: DeploymentParameters, comm, folder: Path) -> Anatomy:
+# %%
+def build_anatomy(params: DeploymentParameters, folder: Path, comm) -> Anatomy:
     """Case II meshed at the preset's wall resolution, on every rank; saved to ``folder`` by rank 0."""
     anatomy = get_anatomy(CASE, comm=comm, edge_length_mm=params.wall_edge_length_mm)
     if comm.rank == 0:
@@ -73,7 +72,7 @@ def build_anatomy(params: DeploymentParameters, comm, folder: Path) -> Anatomy:
 
 
 # %% [markdown]
-# ## 2. The neck plane, the rim and the release height
+# ## 2. The neck plane, the branches and the release height
 #
 # Case II's neck plane lies 0.4 mm above the tops of the daughter branches,
 # so that it cuts the sac alone and no branch ostium: the daughters belong
@@ -88,100 +87,87 @@ def build_anatomy(params: DeploymentParameters, comm, folder: Path) -> Anatomy:
 # straight catheter of the model is a faithful one and no crimped wire lies
 # outside the lumen.
 #
-# The release height h is where the catheter tip stands when the sheath
-# starts to retract. The demo keeps the preset's h = 1 mm, low in a sac whose
-# dome is about 6.4 mm high (it measures the room along the catheter axis
-# and refuses release heights that leave less than 0.5 mm of it): the
+# The demo keeps the preset's release height h = 1 mm, low in the sac: the
 # distal end leaves the catheter just inside the neck and the braid opens
-# upward into the sac, while the pusher drives the hub to 0.3 mm below the
-# neck plane, which is still above the level of the daughter branches.
-#
-# The paper varies h and finds that it changes where the first strong wall
-# reactions arise, and so the path to the final seat, not just the final
-# picture; `--release-height` repeats such a study.
+# upward, while the pusher drives the hub to 0.3 mm below the neck plane,
+# still above the level of the daughter branches. `branches` measures that
+# margin from the outlets: a branch leaves sideways when its outlet normal
+# is nearly perpendicular to the neck normal.
 
 
-def explain_neck(comm, geometry: dict) -> None:
+# %%
+def branches(anatomy: Anatomy, g: dict) -> dict:
+    """The daughter branches (outlets leaving sideways) and the inflow end, with their heights over the neck."""
+    c, n = np.asarray(g["neck_center"]), np.asarray(g["neck_normal"])
+    side = [o for o in anatomy.outlets if abs(float(np.asarray(o.normal) @ n)) < 0.5]
+    inflow = min(anatomy.outlets, key=lambda o: float(np.asarray(o.normal) @ n))
+    tops = [float((np.asarray(o.center) - c) @ n) + 0.5 * o.diameter_mm for o in side]
+    return {"daughters": [{"tag": o.tag, "diameter_mm": o.diameter_mm} for o in side],
+            "daughter_top_mm": max(tops, default=float("nan")), "inflow_tag": inflow.tag,
+            "inflow_depth_mm": -float((np.asarray(inflow.center) - c) @ n)}
+
+
+def explain_neck(g: dict, comm) -> None:
     """Print the neck, the catheter axis and the daughter branches of the terminal aneurysm."""
-    demo.describe_neck(comm, geometry)
-    g = geometry
-    side = [o for o in g["outlets"] if abs(o["normal_along_neck_normal"]) < 0.5]  # branches leaving sideways
-    if side:
-        top = max(o["center_height_mm"] + 0.5 * o["diameter_mm"] for o in side)
-        hub = g["hub_final_height_mm"]
-        branches = ", ".join(f"outlet {o['tag']}: {o['diameter_mm']:.2f} mm" for o in side)
-        demo.say(comm, f"daughter branches ({branches}) leave sideways, their tops "
-                       f"{-top:.2f} mm below the neck plane: the hub's final position ({abs(hub):g} mm "
-                       f"{'below' if hub < 0 else 'above'} the plane) is {hub - top:.2f} mm above them.",
-                 indent="  ")
-    if g["axis_exit_behind_mm"] is None:
-        inflow = min(g["outlets"], key=lambda o: o["normal_along_neck_normal"])  # the end the catheter comes from
-        demo.say(comm, f"terminal: the catheter axis runs inside the parent artery to its open end (outlet "
-                       f"{inflow['tag']}, {-inflow['center_height_mm']:.2f} mm below the neck plane); no part of "
-                       f"the crimped device crosses the wall.", indent="  ")
+    b = g["branches"]
+    demo.say(comm, f"\n== Neck and sac of {g['name']} ==")
+    demo.say(comm, f"  rim {g['rim_length_mm']:.2f} mm long (L / pi = {g['neck_diameter_mm']:.2f} mm), at most "
+                   f"{g['rim_planarity_mm']:.1e} mm off the plane; sac {g['sac_volume_mm3']:.1f} mm^3, dome "
+                   f"{g['dome_height_mm']:.2f} mm above the neck plane")
+    demo.say(comm, "  daughter branches " + ", ".join(f"{d['tag']} ({d['diameter_mm']:.2f} mm)" for d in b["daughters"])
+             + f": their tops {-b['daughter_top_mm']:.2f} mm below the neck plane, the hub's final position "
+               f"{g['hub_final_height_mm'] - b['daughter_top_mm']:.2f} mm above them")
+    demo.say(comm, f"  terminal: the catheter axis runs inside the parent artery to its open end (outlet "
+                   f"{b['inflow_tag']}, {b['inflow_depth_mm']:.2f} mm below the neck plane)"
+             if g["axis_exit_behind_mm"] is None else
+             f"  the catheter axis leaves the lumen {g['axis_exit_behind_mm']:.2f} mm below the neck plane")
+    demo.say(comm, f"  release height {g['release_height_mm']:g} mm (this anatomy allows 0 to "
+                   f"{g['release_height_max_mm']:.2f} mm)")
 
 
 # %% [markdown]
-# ## 3. The deployment parameters
+# ## 3. The deployment and its metrics
 #
-# `DeploymentParameters` holds everything that defines a run; the presets
-# give the resolution (`quick`: 2 x 8 wires, 0.4 mm elements, a 0.021"
-# catheter; `standard`: 2 x 36; `full`: the real 2 x 72 in a 0.027"
-# catheter). The demo's options change a few fields (`--wires-per-layer`,
-# `--release-height`, `--friction`, `--set NAME=VALUE`); `--fast` is the
-# reduced braid of the test suite (2 x 4 wires, a shorter settling in the
-# catheter) stopped after the approach. The parameters that shape the result
-# most are printed with what they do: the wire count (neck coverage and
-# cost), the release height (above) and the friction case of the final
-# seating (the paper's p0 ... r: how strongly the wires hold on to the wall
-# once the hub is let go).
-
-# %% [markdown]
-# ## 4. The staged deployment
-#
-# Stage 0 drives the braid onto its crimped shape and lets it settle inside
-# the catheter; the crimped device is then placed on the neck axis with the
-# catheter tip 1 mm short of the release height. Stage 1 lets it settle
-# with the wall, stage 2 moves catheter and device to the release height,
-# stage 3 retracts the sheath while the pusher drives the hub (the braid
-# leaves the catheter and opens in the sac), then holds the hub still, and
-# stage 4 lets the hub go under the chosen friction and runs until the
-# device is at rest. `run_deployment` prints the equivalent command line and
-# checks that the run used exactly the parameters of step 3.
-
-# %% [markdown]
-# ## 5. The metrics
-#
-# `metrics.json` holds the paper's neck metrics on the deformed rim:
-# `eta_cov` (the fraction of the rim, by length, in contact with the device:
-# a wire within one wire diameter of the wall next to the rim vertex),
-# `g_max` (the longest uncovered arc of the rim), `A_contact_eq` (eta_cov
-# times the equivalent neck area), the wire-wall contact area `A_contact`,
-# the monitored pole `u_tip` (the hub's distance from where the pusher lets
-# it go: the remaining pusher travel before the release, how far the device
-# moves once free after it) and the equilibrium test of the seated device.
-# The demo prints them with a sentence on what they mean for the stage the
-# run stopped after, and writes them with the geometry of step 2 to
-# `OUT/demo_summary.json`.
+# The parameters are the preset's (`--wires-per-layer`, `--release-height`,
+# `--friction` and `--set NAME=VALUE` change them; `--fast` is the test
+# suite's 2 x 4 braid stopped after the approach). `Deployment.run()`
+# crimps the braid, places it on the parent's axis, lets it settle, brings
+# the catheter tip to the release height, blooms the device and releases
+# the hub (see `demo_case_I.py` for each stage). What to look at in a
+# terminal aneurysm: the coverage of the neck (`eta_cov`, `g_max`) just
+# above the branch ostia, and where the freed hub comes to rest
+# (`hub_height_above_neck_mm`) against the level of the branches.
 
 
+# %%
 def main(argv: list[str] | None = None) -> int:
     """Run the Case II demo with the command-line options ``argv``; return the exit status."""
-    comm = demo.world()
-    args = demo.demo_parser(__doc__, default_out=f"runs/demo_case_{CASE}").parse_args(argv)
-    out = Path(args.out).absolute()
+    comm = MPI.COMM_WORLD
+    args = demo.parse_args(__doc__, argv, out=f"runs/demo_case_{CASE}")
+    out, stop = Path(args.out).absolute(), demo.stop_after(args)
     try:
-        params = demo.deployment_parameters(args)
-        anatomy = build_anatomy(params, comm, out / "anatomy")
-        geometry = demo.neck_geometry(anatomy, params)
-        explain_neck(comm, geometry)
-        demo.check_release_height(geometry)
-        demo.explain_parameters(comm, params)
-        metrics = demo.run_deployment(["--case", CASE], params, out=out, stop_after=demo.stop_after(args),
-                                      resume=args.resume, comm=comm)
-        demo.finish(comm, demo=f"case {CASE}", out=out, geometry=geometry, params=params, metrics=metrics, argv=argv)
-    except demo.DEMO_ERRORS as exc:
-        return demo.fail(comm, exc)
+        params = demo.parameters(args)
+        anatomy = build_anatomy(params, out / "anatomy", comm)
+        geometry = demo.neck_figures(anatomy, params)
+        geometry.update(hub_final_height_mm=params.hub_final_offset_mm, branches=branches(anatomy, geometry))
+        explain_neck(geometry, comm)
+        demo.say(comm, f"\n== Deployment ==\n  the same run from a shell: "
+                       f"{demo.shell_command(['--case', CASE], params, stop=stop, out=out)}")
+        with demo.results(out, anatomy, params, resume=args.resume, comm=comm) as run:
+            deployment = Deployment(params, anatomy, comm=comm, checkpoint_dir=run.checkpoints, sink=run.sink)
+            try:
+                run.metrics = deployment.run(resume=args.resume, stop_after=stop)
+            finally:
+                deployment.close()
+                del deployment
+        hub, top = run.metrics["hub_height_above_neck_mm"], geometry["branches"]["daughter_top_mm"]
+        seated = run.metrics["stopped_after"] == "release"
+        notes = (f"The freed hub rests {hub - top:.2f} mm above the tops of the daughter branches.",) if seated else ()
+        demo.report(comm, out, demo=f"case {CASE}", argv=argv, geometry=geometry, params=params,
+                    metrics=run.metrics, notes=notes)
+    except ContourError as exc:
+        demo.say(comm, f"demo: error: {exc}", err=True)
+        return exc.exit_code
     return 0
 
 

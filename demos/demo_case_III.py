@@ -1,21 +1,22 @@
-"""Deploying the Contour device in Case III, a wide-neck sidewall aneurysm with a bleb on its dome.
+"""Deploying the Contour device in Case III, a wide-neck aneurysm with a tilted, irregular dome.
 
-A literate demo: read it top to bottom; each step is a function that the
-``main`` at the end calls in order. It builds the bundled Case III anatomy,
-explains its neck and the release height, sets up the deployment parameters
-from a preset, runs the staged deployment (crimp into the catheter, settle,
-approach, blooming, pole release) and prints the neck and seating metrics
-with what they mean.
+A literate demo in jupytext's percent format (``# %%`` cells): it builds the
+bundled Case III anatomy, measures its wide, elongated neck and the room the
+catheter has along its axis, runs the staged deployment with the
+:class:`~contour_fenicsx.deploy.Deployment` class and reports the
+metrics with what they mean. ``demo_case_I.py`` explains the stages and the
+metrics at more length; this demo dwells on what a wide neck and an
+off-axis dome change.
 
 Run from the repository root, serially or on two MPI ranks::
 
     .venv/bin/python demos/demo_case_III.py --fast
     .venv/bin/mpiexec -n 2 .venv/bin/python demos/demo_case_III.py --fast
-    .venv/bin/python demos/demo_case_III.py
+    .venv/bin/python demos/demo_case_III.py --release-height 2
 
-``--fast`` (2 x 4 wires, the stages up to the approach) takes well under a
-minute; the last command is the whole ``quick`` deployment (2 x 8 wires;
-its Case III run is in benchmarks/results/deploy_quick_III.json). Results go to ``--out`` (default ``runs/demo_case_III``).
+``--fast`` (2 x 4 wires, the stages up to the approach) is the quick look;
+the last command deploys the ``quick`` preset's 2 x 8 braid from a higher
+catheter tip. Results go to ``--out`` (default ``runs/demo_case_III``).
 """
 
 # %% [markdown]
@@ -26,29 +27,27 @@ its Case III run is in benchmarks/results/deploy_quick_III.json). Results go to 
 # 3.4 mm) tilted 18 degrees, with a neck 5.6 mm wide along the vessel and a
 # bleb (a 1.4 mm sphere, 38 degrees off the sac's axis) on its dome. Wide
 # necks are what intrasaccular devices are for, and they are where the
-# device's seat at the neck is least guided by the geometry; the bleb and the
-# tilt put the highest point of the sac well off the catheter axis.
+# device's seat at the neck is least guided by the geometry; the bleb and
+# the tilt put the highest point of the sac well off the catheter axis.
 #
-# The demo uses the package's public pieces: `contour_fenicsx.anatomy` for
-# the geometry, `contour_fenicsx.deploy.protocol` for the parameters and
-# `contour_fenicsx.cli.main` for the deployment (why that and not the
-# `Deployment` class is explained in `demos/_demo_support.py`,
-# `run_deployment`). The helpers shared by all demos (options, geometry
-# figures, the interpretation of the metrics) are in that file too.
+# The demo calls the package's Python API (`contour_fenicsx.anatomy`,
+# `contour_fenicsx.deploy` and its `Deployment` class); `_demo_support.py`
+# next to this file holds the options, the neck figures, the result folder
+# and the report that all demos share.
 
+# %%
 from __future__ import annotations
 
-import sys
+import math
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-if str(HERE) not in sys.path:  # the demos' shared helpers (demos/_demo_support.py) sit next to this file
-    sys.path.insert(0, str(HERE))
+import _demo_support as demo
+import numpy as np
+from mpi4py import MPI
 
-import _demo_support as demo  # noqa: E402
-
-from contour_fenicsx.anatomy import Anatomy, get_anatomy, save_anatomy  # noqa: E402
-from contour_fenicsx.deploy.protocol import DeploymentParameters  # noqa: E402
+from contour_fenicsx.anatomy import Anatomy, get_anatomy, save_anatomy
+from contour_fenicsx.deploy import Deployment, DeploymentParameters
+from contour_fenicsx.errors import ContourError
 
 CASE = "III"
 
@@ -56,15 +55,13 @@ CASE = "III"
 # ## 1. The anatomy
 #
 # `get_anatomy("III")` generates the case with gmsh on rank 0 (or reads it
-# from the user cache) and broadcasts it. The `quick` preset meshes the
-# bundled walls with 0.7 mm edges instead of the 0.5 mm default (the wall
-# was half of every factorization of the coupled system), so the demo asks
-# for the preset's edge length: the same call the command line makes, the
-# same mesh the deployment will use. A copy goes to `OUT/anatomy/`
-# (`wall.vtp` opens in ParaView).
+# from the user cache) and broadcasts it; the wall is meshed with the
+# preset's `wall_edge_length_mm`, as `contour-fenicsx deploy --case III`
+# does. A copy goes to `OUT/anatomy/`.
 
 
-def build_anatomy(params: DeploymentParameters, comm, folder: Path) -> Anatomy:
+# %%
+def build_anatomy(params: DeploymentParameters, folder: Path, comm) -> Anatomy:
     """Case III meshed at the preset's wall resolution, on every rank; saved to ``folder`` by rank 0."""
     anatomy = get_anatomy(CASE, comm=comm, edge_length_mm=params.wall_edge_length_mm)
     if comm.rank == 0:
@@ -74,113 +71,103 @@ def build_anatomy(params: DeploymentParameters, comm, folder: Path) -> Anatomy:
 
 
 # %% [markdown]
-# ## 2. The neck plane, the rim and the release height
+# ## 2. The wide neck, the off-axis dome and the release height
 #
-# As in Case I the neck plane is the tangent plane at the apex of the parent
-# vessel's outer wall; the rim is where it cuts the wall, the loop of mesh
-# edges between sac triangles (tag 1) and vessel triangles (tag 2), planar
-# to round-off. Here it is long and narrow: much wider along the vessel than
-# across it, and its length L gives a neck diameter L / pi of almost 6 mm,
-# close to the 7 mm device itself. The neck metrics integrate along it.
+# As in Case I the neck plane is the tangent plane at the apex of the
+# parent vessel's outer wall, and the rim, the loop of mesh edges between
+# sac triangles (tag 1) and vessel triangles (tag 2), lies in it. Here the
+# rim is long and narrow: `wide_neck` measures its widths along its
+# principal directions in the plane (the eigenvectors of the rim points'
+# second moments), and its length L gives a neck diameter L / pi of almost
+# 6 mm, close to the 7 mm device itself.
 #
-# The catheter comes along the neck normal through the neck centre, which
-# again crosses the parent vessel: behind the neck the straight catheter of
-# the model leaves the lumen through the vessel's opposite wall, and the
-# crimped wires beyond it lie outside the lumen, shielded by the catheter.
-#
-# The release height h is where the catheter tip stands when the sheath
-# starts to retract. The sac's highest point (the dome point) lies well off
-# the catheter axis (the ellipsoid is tilted and carries a bleb), so the
-# height of the dome overstates the room the tip has: the demo measures the
-# distance to the wall along the axis itself and refuses release heights
-# that leave less than 0.5 mm of it (the library checks against the dome
-# height only). It keeps the preset's h = 1 mm: the braid opens from just
-# inside the wide neck upward, against the sides of the sac, while the
-# pusher drives the hub to 0.3 mm below the neck plane.
-#
-# The paper varies h and finds that it changes where the first strong wall
-# reactions arise, and so the path to the final seat, not just the final
-# picture; `--release-height` repeats such a study.
+# The catheter comes along the neck normal through the neck centre; behind
+# the neck the straight catheter of the model crosses the parent vessel, as
+# in Case I. Ahead of it, the sac's highest point (the dome point) lies
+# well off the axis, so the dome height overstates the room the tip has.
+# The deployment measures the wall on the axis itself and refuses release
+# heights closer than 0.5 mm to it (or to the dome height): a tip at 5.8 mm,
+# which the dome height alone would allow, is refused before any stage
+# runs. The demo keeps the preset's h = 1 mm: the braid opens from just
+# inside the wide neck upward, against the sides of the sac. The paper
+# varies h and finds that it changes where the first strong wall reactions
+# arise; `--release-height` repeats such a study within the bound printed.
 
 
-def explain_neck(comm, geometry: dict) -> None:
-    """Print the neck, the catheter axis and the room along it for the wide-neck case."""
-    demo.describe_neck(comm, geometry)
-    g = geometry
+# %%
+def wide_neck(anatomy: Anatomy, g: dict) -> dict:
+    """The rim's widths along its principal directions in the neck plane, and the dome's angle off the axis."""
+    assert anatomy.neck is not None  # (neck_figures refuses an anatomy without one)
+    c, n = np.asarray(g["neck_center"]), np.asarray(g["neck_normal"])
+    rel = anatomy.rim_points - c
+    in_plane = rel - np.outer(rel @ n, n)
+    _, vecs = np.linalg.eigh(in_plane.T @ in_plane)  # the smallest eigenvalue's vector is the normal
+    widths = sorted((float(np.ptp(in_plane @ vecs[:, k])) for k in (1, 2)), reverse=True)
+    dome = np.asarray(anatomy.neck.dome_point) - c
+    return {"neck_extents_mm": widths,
+            "dome_off_axis_deg": math.degrees(math.acos(min(1.0, float(dome @ n) / float(np.linalg.norm(dome)))))}
+
+
+def explain_neck(g: dict, comm) -> None:
+    """Print the wide neck, the catheter axis and the room along it."""
     a, b = g["neck_extents_mm"]
-    demo.say(comm, f"wide neck: {a:.2f} x {b:.2f} mm ({a / b:.2f} times longer along its long axis), "
-                   f"L / pi = {g['neck_diameter_mm']:.2f} mm, {g['neck_diameter_mm'] / demo.DEVICE_DIAMETER_MM:.2f} "
-                   f"of the device diameter.", indent="  ")
-    demo.say(comm, f"dome: its highest point is {g['dome_off_axis_deg']:.0f} deg off the catheter axis, so the "
-                   f"wall ahead of the tip is {g['axis_depth_mm']:.2f} mm away against a dome height of "
-                   f"{g['dome_height_mm']:.2f} mm: release heights up to {g['release_height_max_mm']:.2f} mm "
-                   f"keep the tip clear of it.", indent="  ")
+    demo.say(comm, f"\n== Neck and sac of {g['name']} ==")
+    demo.say(comm, f"  wide neck: {a:.2f} x {b:.2f} mm ({a / b:.2f} times longer along its long axis), rim "
+                   f"{g['rim_length_mm']:.2f} mm, L / pi = {g['neck_diameter_mm']:.2f} mm, at most "
+                   f"{g['rim_planarity_mm']:.1e} mm off the plane")
+    demo.say(comm, f"  dome: its highest point is {g['dome_off_axis_deg']:.0f} deg off the catheter axis and "
+                   f"{g['dome_height_mm']:.2f} mm above the neck plane, while the wall ahead of the tip is "
+                   f"{g['axis_depth_mm']:.2f} mm away on the axis")
     if g["axis_exit_behind_mm"] is not None:
-        demo.say(comm, f"sidewall: behind the neck the straight catheter crosses the parent vessel and leaves it "
-                       f"{g['axis_exit_behind_mm']:.2f} mm below the neck plane.", indent="  ")
+        demo.say(comm, f"  sidewall: behind the neck the straight catheter leaves the parent vessel "
+                       f"{g['axis_exit_behind_mm']:.2f} mm below the neck plane")
+    demo.say(comm, f"  release height {g['release_height_mm']:g} mm (this anatomy allows 0 to "
+                   f"{g['release_height_max_mm']:.2f} mm)")
 
 
 # %% [markdown]
-# ## 3. The deployment parameters
+# ## 3. The deployment and its metrics
 #
-# `DeploymentParameters` holds everything that defines a run; the presets
-# give the resolution (`quick`: 2 x 8 wires, 0.4 mm elements, a 0.021"
-# catheter; `standard`: 2 x 36; `full`: the real 2 x 72 in a 0.027"
-# catheter). The demo's options change a few fields (`--wires-per-layer`,
-# `--release-height`, `--friction`, `--set NAME=VALUE`); `--fast` is the
-# reduced braid of the test suite (2 x 4 wires, a shorter settling in the
-# catheter) stopped after the approach. The parameters that shape the result
-# most are printed with what they do: the wire count (neck coverage and
-# cost), the release height (above) and the friction case of the final
-# seating (the paper's p0 ... r: how strongly the wires hold on to the wall
-# once the hub is let go).
-
-# %% [markdown]
-# ## 4. The staged deployment
-#
-# Stage 0 drives the braid onto its crimped shape and lets it settle inside
-# the catheter; the crimped device is then placed on the neck axis with the
-# catheter tip 1 mm short of the release height. Stage 1 lets it settle
-# with the wall, stage 2 moves catheter and device to the release height,
-# stage 3 retracts the sheath while the pusher drives the hub (the braid
-# leaves the catheter and opens in the sac), then holds the hub still, and
-# stage 4 lets the hub go under the chosen friction and runs until the
-# device is at rest. `run_deployment` prints the equivalent command line and
-# checks that the run used exactly the parameters of step 3.
-
-# %% [markdown]
-# ## 5. The metrics
-#
-# `metrics.json` holds the paper's neck metrics on the deformed rim:
-# `eta_cov` (the fraction of the rim, by length, in contact with the device:
-# a wire within one wire diameter of the wall next to the rim vertex),
-# `g_max` (the longest uncovered arc of the rim), `A_contact_eq` (eta_cov
-# times the equivalent neck area), the wire-wall contact area `A_contact`,
-# the monitored pole `u_tip` (the hub's distance from where the pusher lets
-# it go: the remaining pusher travel before the release, how far the device
-# moves once free after it) and the equilibrium test of the seated device.
-# The demo prints them with a sentence on what they mean for the stage the
-# run stopped after, and writes them with the geometry of step 2 to
-# `OUT/demo_summary.json`.
+# The parameters are the preset's (`--wires-per-layer`, `--release-height`,
+# `--friction` and `--set NAME=VALUE` change them; `--fast` is the test
+# suite's 2 x 4 braid stopped after the approach); `Deployment.run()` runs
+# the stages (see `demo_case_I.py`). What to look at in a wide neck: how
+# much of the long rim the device covers (`eta_cov`) and the largest gap
+# left (`g_max`), against a rim almost as long as the device's
+# circumference at the neck; and, while the device is still crimped, the
+# wires beyond the parent vessel's far wall (`device_extent`).
 
 
+# %%
 def main(argv: list[str] | None = None) -> int:
     """Run the Case III demo with the command-line options ``argv``; return the exit status."""
-    comm = demo.world()
-    args = demo.demo_parser(__doc__, default_out=f"runs/demo_case_{CASE}").parse_args(argv)
-    out = Path(args.out).absolute()
+    comm = MPI.COMM_WORLD
+    args = demo.parse_args(__doc__, argv, out=f"runs/demo_case_{CASE}")
+    out, stop = Path(args.out).absolute(), demo.stop_after(args)
     try:
-        params = demo.deployment_parameters(args)
-        anatomy = build_anatomy(params, comm, out / "anatomy")
-        geometry = demo.neck_geometry(anatomy, params)
-        explain_neck(comm, geometry)
-        demo.check_release_height(geometry)
-        demo.explain_parameters(comm, params)
-        metrics = demo.run_deployment(["--case", CASE], params, out=out, stop_after=demo.stop_after(args),
-                                      resume=args.resume, comm=comm)
-        demo.finish(comm, demo=f"case {CASE}", out=out, geometry=geometry, params=params, metrics=metrics, argv=argv)
-    except demo.DEMO_ERRORS as exc:
-        return demo.fail(comm, exc)
+        params = demo.parameters(args)
+        anatomy = build_anatomy(params, out / "anatomy", comm)
+        geometry = demo.neck_figures(anatomy, params)
+        geometry.update(wide_neck(anatomy, geometry))
+        explain_neck(geometry, comm)
+        demo.say(comm, f"\n== Deployment ==\n  the same run from a shell: "
+                       f"{demo.shell_command(['--case', CASE], params, stop=stop, out=out)}")
+        with demo.results(out, anatomy, params, resume=args.resume, comm=comm) as run:
+            deployment = Deployment(params, anatomy, comm=comm, checkpoint_dir=run.checkpoints, sink=run.sink)
+            try:
+                run.metrics = deployment.run(resume=args.resume, stop_after=stop)
+            finally:
+                deployment.close()
+                del deployment
+        x = run.metrics["device_extent"]
+        notes = (f"{x['points_outside_lumen']} of the {x['n_points']} wire points lie outside the lumen, in the "
+                 f"crimped part beyond the parent vessel's far wall (shielded by the catheter).",
+                 ) if x["points_outside_lumen"] else ()
+        demo.report(comm, out, demo=f"case {CASE}", argv=argv, geometry=geometry, params=params,
+                    metrics=run.metrics, notes=notes)
+    except ContourError as exc:
+        demo.say(comm, f"demo: error: {exc}", err=True)
+        return exc.exit_code
     return 0
 
 

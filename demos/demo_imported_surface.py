@@ -1,10 +1,11 @@
-"""Deploying the Contour device into an imported, segmented lumen surface.
+r"""Deploying the Contour device into an imported, segmented lumen surface.
 
-A literate demo: read it top to bottom; each step is a function that the
-``main`` at the end calls in order. It imports a lumen surface (STL, VTP,
-PLY, OBJ or legacy VTK) the way a segmentation comes out of an imaging
-pipeline, cuts the neck with a plane, remeshes and tags it, saves it as an
-anatomy folder and deploys the reduced device (2 x 4 wires) into it.
+A literate demo in jupytext's percent format (``# %%`` cells): it imports a
+lumen surface (STL, VTP, PLY, OBJ or legacy VTK) the way a segmentation
+comes out of an imaging pipeline, cuts the neck with a plane, remeshes and
+tags it, saves it as an anatomy folder and deploys the reduced device
+(2 x 4 wires) into it with the
+:class:`~contour_fenicsx.deploy.Deployment` class.
 
 The project ships no patient data. Without ``--surface`` the demo first
 writes its own synthetic segmentation: a sphere on a tube (a terminal
@@ -17,14 +18,13 @@ Run from the repository root, serially or on two MPI ranks::
     .venv/bin/python demos/demo_imported_surface.py --fast
     .venv/bin/mpiexec -n 2 .venv/bin/python demos/demo_imported_surface.py --fast
     .venv/bin/python demos/demo_imported_surface.py
-    .venv/bin/python demos/demo_imported_surface.py --surface my_lumen.stl \\
+    .venv/bin/python demos/demo_imported_surface.py --surface my_lumen.stl \
         --neck-point X Y Z --neck-normal NX NY NZ [--scale 1000]
 
-``--fast`` stops after the approach (well under a minute); the third
-command is the whole deployment of the 2 x 4 braid, the geometry and device
-of the test suite's deployment tests (201 s on one rank, with another job on
-the second core of a 2-core machine; it ends seated and at rest).
-Results go to ``--out`` (default ``runs/demo_imported_surface``).
+``--fast`` stops after the approach; the third command is the whole
+deployment of the 2 x 4 braid, the geometry and device of the test suite's
+deployment tests (it ends seated and at rest). Results go to ``--out``
+(default ``runs/demo_imported_surface``).
 """
 
 # %% [markdown]
@@ -41,59 +41,45 @@ Results go to ``--out`` (default ``runs/demo_imported_surface``).
 # vessel with a uniform edge length and tags them (sac 1, vessel 2, outlets
 # 101, 102, ... by decreasing diameter).
 #
-# The deployment runs through `contour_fenicsx.cli.main` on the saved
-# anatomy folder (`deploy --anatomy DIR`); why that and not the
-# `Deployment` class is explained in `demos/_demo_support.py`,
-# `run_deployment`, which also holds the helpers all demos share.
+# `_demo_support.py` next to this file holds the options, the neck figures,
+# the result folder and the report that all demos share.
 
+# %%
 from __future__ import annotations
 
-import sys
+import argparse
 from pathlib import Path
 
+import _demo_support as demo
 import numpy as np
+from mpi4py import MPI
 
-HERE = Path(__file__).resolve().parent
-if str(HERE) not in sys.path:  # the demos' shared helpers (demos/_demo_support.py) sit next to this file
-    sys.path.insert(0, str(HERE))
-
-import _demo_support as demo  # noqa: E402
-
-from contour_fenicsx.anatomy import Anatomy, load_anatomy, save_anatomy  # noqa: E402
-from contour_fenicsx.errors import InputError  # noqa: E402
-from contour_fenicsx.io.surfaces import write_surface  # noqa: E402
-from contour_fenicsx.meshes.anatomy import generate_sphere_on_tube, sphere_on_tube_reference  # noqa: E402
-from contour_fenicsx.meshes.surface_import import ImportOptions, NeckPlane, import_surface  # noqa: E402
+from contour_fenicsx.anatomy import Anatomy, load_anatomy, save_anatomy
+from contour_fenicsx.deploy import Deployment
+from contour_fenicsx.errors import ContourError, InputError
+from contour_fenicsx.io.surfaces import write_surface
+from contour_fenicsx.meshes.anatomy import generate_sphere_on_tube, sphere_on_tube_reference
+from contour_fenicsx.meshes.surface_import import ImportOptions, NeckPlane, import_surface
 
 #: The synthetic segmentation (mm): the sphere-on-tube of the deployment tests, finely triangulated.
 SYNTHETIC = {"tube_radius_mm": 1.5, "tube_length_mm": 5.0, "sphere_radius_mm": 3.0}
 SYNTHETIC_EDGE_MM = 0.3
 #: Its neck plane: the circle where sphere and tube meet (z = tube length), normal along the tube, into the sac.
-SYNTHETIC_NECK = ((0.0, 0.0, SYNTHETIC["tube_length_mm"]), (0.0, 0.0, 1.0))
+SYNTHETIC_NECK = NeckPlane((0.0, 0.0, SYNTHETIC["tube_length_mm"]), (0.0, 0.0, 1.0))
 #: The reduced device this demo deploys by default: the 2 x 4 braid and crimp settling of tests/test_deploy_run.py.
 REDUCED_DEVICE = {"wires_per_layer": 4, "crimp_settle_time_s": 0.0005}
 
 
-def parse_args(argv: list[str] | None):
-    """The demo's options: those of every demo plus the surface, its neck, its scale and the edge length."""
-    p = demo.demo_parser(__doc__, default_out="runs/demo_imported_surface", defaults=REDUCED_DEVICE)
-    p.add_argument("--surface", metavar="FILE", default=None,
-                   help="segmented lumen surface (STL, VTP, PLY, OBJ, VTK); default: write a synthetic one")
-    p.add_argument("--neck-point", nargs=3, type=float, metavar=("X", "Y", "Z"), default=None,
+def surface_options(p: argparse.ArgumentParser) -> None:
+    """This demo's own options: the surface, its neck plane, its scale and the wall's edge length."""
+    p.add_argument("--surface", metavar="FILE", help="segmented lumen surface; default: write a synthetic one")
+    p.add_argument("--neck-point", nargs=3, type=float, metavar=("X", "Y", "Z"),
                    help="a point in the neck plane, inside the neck (in the surface's units times --scale)")
-    p.add_argument("--neck-normal", nargs=3, type=float, metavar=("NX", "NY", "NZ"), default=None,
+    p.add_argument("--neck-normal", nargs=3, type=float, metavar=("NX", "NY", "NZ"),
                    help="the neck plane's normal, pointing into the sac")
-    p.add_argument("--scale", type=float, default=None, metavar="S",
-                   help="multiply the surface's coordinates by S (1000 for metres; default 1, or 1000 for the "
-                        "synthetic surface, which is written in metres)")
-    p.add_argument("--edge-length", type=float, default=0.6, metavar="H",
-                   help="edge length of the remeshed wall, mm (default 0.6)")
-    args = p.parse_args(argv)
-    if args.surface is not None and (args.neck_point is None or args.neck_normal is None):
-        p.error("--surface needs the neck plane: --neck-point X Y Z --neck-normal NX NY NZ")
-    if args.surface is None and (args.neck_point is not None or args.neck_normal is not None):
-        p.error("--neck-point and --neck-normal go with --surface (the synthetic surface has its own neck)")
-    return args
+    p.add_argument("--scale", type=float, metavar="S", help="multiply the coordinates by S (1000 for metres; "
+                   "default 1, or 1000 for the synthetic surface, which is written in metres)")
+    p.add_argument("--edge-length", type=float, default=0.6, metavar="H", help="wall edge length, mm (default 0.6)")
 
 
 # %% [markdown]
@@ -107,6 +93,7 @@ def parse_args(argv: list[str] | None):
 # a binary STL. Only rank 0 does this (gmsh is serial).
 
 
+# %%
 def write_synthetic_surface(path: Path) -> Path:
     """Write the synthetic sphere-on-tube surface to ``path`` as STL in metres (call on one rank)."""
     a = generate_sphere_on_tube(**SYNTHETIC, edge_length_mm=SYNTHETIC_EDGE_MM)
@@ -120,19 +107,17 @@ def write_synthetic_surface(path: Path) -> Path:
 # cerebral vessel segments are 10-100 mm across, and the unit check names
 # the factor (the demo shows the message). With `scale=1000` it goes
 # through. The neck is given as a plane (`NeckPlane`: a point inside the
-# neck and the normal into the sac): the surface is cut along the plane's
-# zero level, the closed loop around the point whose one side has no open
-# vessel end becomes the rim, that side the sac. Sac and vessel are then
-# remeshed separately with the rim as a fixed curve, so the rim stays a
-# chain of mesh edges in the neck plane. The anatomy is saved as a folder
-# (`anatomy.json`, `wall.vtp`) that `contour-fenicsx deploy --anatomy DIR`
-# reads; every rank then loads it.
-#
-# With `--surface FILE --neck-point X Y Z --neck-normal NX NY NZ` the same
-# steps run on your own segmentation (give `--scale 1000` if it is in
-# metres).
+# neck and the normal into the sac): the surface is cut along the plane,
+# the closed loop around the point whose one side has no open vessel end
+# becomes the rim, that side the sac. Sac and vessel are then remeshed
+# separately with the rim as a fixed curve, so the rim stays a chain of
+# mesh edges in the neck plane. The anatomy is saved as a folder
+# (`anatomy.json`, `wall.vtp`, which `contour-fenicsx deploy --anatomy DIR`
+# also reads); every rank then loads it. With `--surface FILE --neck-point
+# X Y Z --neck-normal NX NY NZ` the same steps run on your own segmentation.
 
 
+# %%
 def import_anatomy(surface: Path, neck: NeckPlane, options: ImportOptions, *, show_unit_check: bool,
                    folder: Path, comm) -> Anatomy:
     """Import ``surface`` on rank 0, save it to ``folder`` and load it on every rank.
@@ -148,104 +133,97 @@ def import_anatomy(surface: Path, neck: NeckPlane, options: ImportOptions, *, sh
                 try:
                     import_surface(surface, neck=neck, options=ImportOptions(edge_length_mm=options.edge_length_mm))
                 except InputError as exc:
-                    demo.say(comm, f"imported as mm it is refused: {exc}", indent="  ")
+                    demo.say(comm, f"  imported as mm it is refused: {exc}")
                 else:
-                    raise RuntimeError(f"the import took {surface}, written in metres, for millimetres")
-            anatomy = import_surface(surface, neck=neck, options=options)
-            save_anatomy(anatomy, folder)
-        except (InputError, RuntimeError, OSError) as exc:
+                    raise InputError(f"the import took {surface}, written in metres, for millimetres")
+            save_anatomy(import_surface(surface, neck=neck, options=options), folder)
+        except (InputError, OSError) as exc:
             error = str(exc)
-    error = comm.bcast(error, root=0)
-    if error is not None:
-        raise demo.DemoError(f"import of {surface}: {error}")
+    if (error := comm.bcast(error, root=0)) is not None:
+        raise InputError(f"import of {surface}: {error}")
     return load_anatomy(folder, comm=comm)
 
 
-def describe_import(comm, anatomy: Anatomy, geometry: dict, *, synthetic: bool) -> dict | None:
-    """Print what the import made of the surface; for the synthetic one, compare with the closed forms.
-
-    Returns the relative errors of rim length, sac area and sac volume
-    against the exact sphere-on-tube (``None`` for a user's surface).
-    """
+def describe_import(anatomy: Anatomy, g: dict, *, synthetic: bool, comm) -> None:
+    """Print what the import made of the surface; for the synthetic one, add the errors against the closed forms."""
     src = anatomy.source
-    repairs = {k.replace("_", " "): v for k, v in (src.get("cleanup") or {}).items() if v and not k.startswith("input")}
-    demo.say(comm, f"imported {Path(src.get('file') or '?').name}: scale {src.get('scale'):g}, remeshed with "
-                   f"{src.get('edge_length_mm'):g} mm edges to {geometry['n_triangles']} triangles, "
-                   f"{len(anatomy.outlets)} open end(s) as outlets "
-                   + ", ".join(f"{o.tag} ({o.diameter_mm:.2f} mm)" for o in anatomy.outlets)
-                   + "; repairs: " + (", ".join(f"{k} {v}" for k, v in repairs.items()) or "none needed"),
-             indent="  ")
-    demo.describe_neck(comm, geometry)
-    if not synthetic:
-        return None
-    ref = sphere_on_tube_reference(**SYNTHETIC)
-    errors = {"rim_length": geometry["rim_length_mm"] / (2 * np.pi * SYNTHETIC["tube_radius_mm"]) - 1.0,
-              "sac_area": geometry["sac_area_mm2"] / ref["sac_area_mm2"] - 1.0,
-              "sac_volume": geometry["sac_volume_mm3"] / ref["sac_volume_mm3"] - 1.0}
-    demo.say(comm, "against the exact sphere-on-tube: " + ", ".join(f"{k.replace('_', ' ')} {100 * v:+.2f} %"
-                                                                     for k, v in errors.items())
-                   + " (an inscribed triangulation is a little short of the smooth surface).", indent="  ")
-    return errors
+    demo.say(comm, f"  imported {Path(src.get('file') or '?').name}: scale {src.get('scale'):g}, remeshed with "
+                   f"{src.get('edge_length_mm'):g} mm edges, outlets "
+                   + ", ".join(f"{o.tag} ({o.diameter_mm:.2f} mm)" for o in anatomy.outlets))
+    demo.say(comm, f"  rim {g['rim_length_mm']:.2f} mm (L / pi = {g['neck_diameter_mm']:.2f} mm), sac "
+                   f"{g['sac_area_mm2']:.1f} mm^2 and {g['sac_volume_mm3']:.1f} mm^3, dome {g['dome_height_mm']:.2f} "
+                   f"mm above the neck plane; release height {g['release_height_mm']:g} mm (0 to "
+                   f"{g['release_height_max_mm']:.2f} mm allowed)")
+    if synthetic:
+        ref = sphere_on_tube_reference(**SYNTHETIC)
+        g["relative_error_vs_exact"] = e = {
+            "rim_length": g["rim_length_mm"] / (2 * np.pi * SYNTHETIC["tube_radius_mm"]) - 1.0,
+            "sac_area": g["sac_area_mm2"] / ref["sac_area_mm2"] - 1.0,
+            "sac_volume": g["sac_volume_mm3"] / ref["sac_volume_mm3"] - 1.0}
+        demo.say(comm, "  against the exact sphere-on-tube: " + ", ".join(f"{k.replace('_', ' ')} {100 * v:+.2f} %"
+                                                                         for k, v in e.items())
+                 + " (an inscribed triangulation is a little short of the smooth surface)")
 
 
 # %% [markdown]
-# ## 3. The release height and the parameters
+# ## 3. The release height, the parameters and the deployment
 #
-# The catheter comes up the tube, along the neck normal; behind the neck the
-# axis stays inside the lumen to the open end. With a 3 mm sphere the dome
-# is about 5.6 mm above the neck plane; the preset's release height of
-# 1 mm puts the tip low in the sac, where the distal end of the braid can
-# leave the catheter and open upward. The device is the reduced one of the
-# test suite, 2 x 4 wires with a shorter settling in the catheter: it
-# deploys in a few minutes, like the `quick` preset's 2 x 8 on Case I
-# (`--wires-per-layer 8` for that device). The pole release uses
-# the preset's friction case p1 (mu = 1).
-#
-# ## 4. The deployment and its metrics
-#
-# The staged deployment (crimp, settle, approach, blooming, pole release)
-# runs on the saved anatomy folder; its metrics (neck coverage eta_cov and
-# largest gap g_max on the rim, the wire-wall contact area, the hub's
-# motion u_tip after its release, the equilibrium test) are printed with
-# what they mean and written with the geometry to `OUT/demo_summary.json`.
+# The catheter comes up the tube, along the neck normal; behind the neck
+# the axis stays inside the lumen to the open end. With a 3 mm sphere the
+# dome is about 5.6 mm above the neck plane; the preset's release height
+# of 1 mm puts the tip low in the sac, where the distal end of the braid
+# can leave the catheter and open upward. The device is the reduced one of
+# the test suite, 2 x 4 wires with a shorter settling in the catheter
+# (`--wires-per-layer 8` for the `quick` preset's braid); the pole release
+# uses the preset's friction case p1 (mu = 1). The imported wall keeps its
+# own mesh (`--edge-length`): the preset's `wall_edge_length_mm` is for the
+# bundled cases. `Deployment.run()` then runs the stages (crimp, settle,
+# approach, blooming, pole release; see `demo_case_I.py`), and the metrics
+# are reported with what they mean.
 
 
+# %%
 def main(argv: list[str] | None = None) -> int:
     """Run the imported-surface demo with the command-line options ``argv``; return the exit status."""
-    comm = demo.world()
-    args = parse_args(argv)
-    out = Path(args.out).absolute()
-    synthetic = args.surface is None
+    comm = MPI.COMM_WORLD
+    args = demo.parse_args(__doc__, argv, out="runs/demo_imported_surface", extra=surface_options)
+    if (args.surface is None) != (args.neck_point is None) or (args.neck_point is None) != (args.neck_normal is None):
+        demo.say(comm, "demo: error: --surface, --neck-point X Y Z and --neck-normal NX NY NZ go together (without "
+                       "them the demo writes a synthetic surface with its own neck plane)", err=True)
+        raise SystemExit(2)  # (a usage error, as argparse's)
+    out, stop, synthetic = Path(args.out).absolute(), demo.stop_after(args), args.surface is None
     try:
-        params = demo.deployment_parameters(args, defaults=REDUCED_DEVICE)
-        demo.heading(comm, "The surface")
+        params = demo.parameters(args, **REDUCED_DEVICE)
+        demo.say(comm, "\n== The surface ==")
         if synthetic:
-            surface = out / "synthetic_lumen_m.stl"
+            surface, neck = out / "synthetic_lumen_m.stl", SYNTHETIC_NECK
             if comm.rank == 0:
+                out.mkdir(parents=True, exist_ok=True)
                 write_synthetic_surface(surface)
             comm.barrier()
-            demo.say(comm, f"wrote a synthetic segmentation, a sphere on a tube in metres, to {surface}", indent="  ")
-            neck = NeckPlane(*SYNTHETIC_NECK)
-            scale = 1000.0 if args.scale is None else args.scale
+            demo.say(comm, f"  wrote a synthetic segmentation, a sphere on a tube in metres, to {surface}")
         else:
-            surface = Path(args.surface).absolute()
-            neck = NeckPlane(tuple(args.neck_point), tuple(args.neck_normal))
-            scale = 1.0 if args.scale is None else args.scale
+            surface, neck = Path(args.surface).absolute(), NeckPlane(tuple(args.neck_point), tuple(args.neck_normal))
+        scale = args.scale if args.scale is not None else 1000.0 if synthetic else 1.0
         options = ImportOptions(edge_length_mm=args.edge_length, scale=scale)
         anatomy = import_anatomy(surface, neck, options, show_unit_check=synthetic and args.scale is None,
                                  folder=out / "anatomy", comm=comm)
-        geometry = demo.neck_geometry(anatomy, params)
-        errors = describe_import(comm, anatomy, geometry, synthetic=synthetic)
-        if errors is not None:
-            geometry["relative_error_vs_exact"] = errors
-        demo.check_release_height(geometry)
-        demo.explain_parameters(comm, params)
-        metrics = demo.run_deployment(["--anatomy", str(out / "anatomy")], params, out=out,
-                                      stop_after=demo.stop_after(args), resume=args.resume, comm=comm)
-        demo.finish(comm, demo="imported surface", out=out, geometry=geometry, params=params, metrics=metrics,
-                    argv=argv)
-    except demo.DEMO_ERRORS as exc:
-        return demo.fail(comm, exc)
+        geometry = demo.neck_figures(anatomy, params)
+        describe_import(anatomy, geometry, synthetic=synthetic, comm=comm)
+        demo.say(comm, f"\n== Deployment ==\n  the same run from a shell: "
+                       f"{demo.shell_command(['--anatomy', str(out / 'anatomy')], params, stop=stop, out=out)}")
+        with demo.results(out, anatomy, params, resume=args.resume, comm=comm) as run:
+            deployment = Deployment(params, anatomy, comm=comm, checkpoint_dir=run.checkpoints, sink=run.sink)
+            try:
+                run.metrics = deployment.run(resume=args.resume, stop_after=stop)
+            finally:
+                deployment.close()
+                del deployment
+        demo.report(comm, out, demo="imported surface", argv=argv, geometry=geometry, params=params,
+                    metrics=run.metrics)
+    except ContourError as exc:
+        demo.say(comm, f"demo: error: {exc}", err=True)
+        return exc.exit_code
     return 0
 
 

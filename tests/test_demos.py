@@ -1,14 +1,15 @@
 """The literate demos in ``demos/`` run and leave what they promise.
 
-Each demo is imported by its path and its ``main(argv)`` called, as
-``python demos/NAME.py ...`` would. Fast (serially and under ``mpiexec -n 2``):
-every demo in its fast mode (2 x 4 wires, the test settings of
+Each demo is imported by its path (with ``demos/`` on ``sys.path``, where
+``python demos/NAME.py`` puts it, for the shared ``_demo_support.py``) and its
+``main(argv)`` called, as ``python demos/NAME.py ...`` would. Fast (serially
+and under ``mpiexec -n 2``): every demo in its fast mode (2 x 4 wires, the test settings of
 tests/test_deploy_run.py, stopped after the approach): exit status 0, the
 result files, finite metrics, the parameters the demo explained, and a device
 still crimped in the catheter behind its tip at the release height, its hub
-on the neck axis. Also (serially, cheap): the demo options read back exactly
-by the command line, ``--fast``, refused release heights and the import of a
-user's surface. Slow: Case I deployed to the end with 2 x 4 wires.
+on the neck axis. Also (serially, cheap): the equivalent command line a demo
+prints gives back its parameters, ``--fast``, refused release heights and the
+import of a user's surface. Slow: Case I deployed to the end with 2 x 4 wires.
 """
 
 from __future__ import annotations
@@ -17,10 +18,18 @@ import csv
 import importlib.util
 import json
 import math
+import shlex
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from contour_fenicsx.cli import build_parser
+from contour_fenicsx.deploy import preset
+from contour_fenicsx.deploy.run import parameters_from_args
+from contour_fenicsx.io.surfaces import write_surface
+from contour_fenicsx.meshes.anatomy import generate_sphere_on_tube
 
 DEMOS = Path(__file__).resolve().parent.parent / "demos"
 #: The fast mode, spelled out (``--fast`` is its shorthand, tested separately).
@@ -32,6 +41,8 @@ ALL_DEMOS = ["demo_case_I", "demo_case_II", "demo_case_III", "demo_imported_surf
 
 def load_demo(name: str):
     """The demo module ``demos/<name>.py``, imported by its path."""
+    if str(DEMOS) not in sys.path:
+        sys.path.insert(0, str(DEMOS))
     spec = importlib.util.spec_from_file_location(f"contour_demo_{name}", DEMOS / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -118,53 +129,60 @@ def test_each_demo_runs_its_fast_mode_and_leaves_the_device_in_the_catheter(name
 
 
 def test_fast_is_the_explicit_fast_options_and_explicit_options_win():
-    demo = load_demo("demo_case_I")
-    support = demo.demo
-    parser = support.demo_parser("", default_out="x")
-    fast = parser.parse_args(["--fast"])
-    explicit = parser.parse_args(FAST)
-    assert support.deployment_parameters(fast) == support.deployment_parameters(explicit)
-    assert support.stop_after(fast) == support.stop_after(explicit) == "approach"
-    mixed = parser.parse_args(["--fast", "--wires-per-layer", "6", "--stop-after", "blooming"])
-    assert support.deployment_parameters(mixed).wires_per_layer == 6 and support.stop_after(mixed) == "blooming"
-    assert support.stop_after(parser.parse_args([])) is None
-    assert support.deployment_parameters(parser.parse_args([])) == support.PRESETS["quick"]
-
-
-def test_the_demo_options_are_read_back_exactly_by_the_command_line():
-    """What run_deployment passes to ``contour-fenicsx deploy`` gives the same DeploymentParameters."""
-    from contour_fenicsx.cli import build_parser
-    from contour_fenicsx.deploy.protocol import preset
-    from contour_fenicsx.deploy.run import parameters_from_args
-
     support = load_demo("demo_case_I").demo
-    for params in (preset("quick"),
-                   preset("standard", wires_per_layer=6, release_height_mm=1.25, friction="p3d1",
-                          crimp_settle_time_s=0.0005, axial_step_mm=1.0 / 30.0, blooming_predictor=False,
-                          newton_extra_iterations=3, newton_line_search="bt", wall_edge_length_mm=0.55)):
-        opts = support.deploy_options(params)
-        args = build_parser().parse_args(["deploy", "--case", "I", *opts, "--out", "x"])
-        assert parameters_from_args(args) == params, opts
+
+    def parse(argv):
+        return support.parse_args("", argv, out="x")
+
+    fast, explicit = parse(["--fast"]), parse(FAST)
+    assert support.parameters(fast) == support.parameters(explicit)
+    assert support.stop_after(fast) == support.stop_after(explicit) == "approach"
+    mixed = parse(["--fast", "--wires-per-layer", "6", "--stop-after", "blooming"])
+    assert support.parameters(mixed).wires_per_layer == 6 and support.stop_after(mixed) == "blooming"
+    assert support.stop_after(parse([])) is None
+    assert support.parameters(parse([])) == support.PRESETS["quick"]
+    # a demo's own defaults (the imported-surface demo's reduced braid) give way to the explicit options
+    assert support.parameters(parse([]), wires_per_layer=4).wires_per_layer == 4
+    assert support.parameters(parse(["--wires-per-layer", "6"]), wires_per_layer=4).wires_per_layer == 6
+    assert support.parameters(parse(["--set", "wires_per_layer=5"]), wires_per_layer=4).wires_per_layer == 5
+
+
+def test_the_printed_command_line_gives_back_the_demo_parameters():
+    """What a demo prints as the same run from a shell reads back as the same DeploymentParameters."""
+    support = load_demo("demo_case_I").demo
+    for params, stop in ((preset("quick"), None),
+                         (preset("standard", wires_per_layer=6, release_height_mm=1.25, friction="p3d1",
+                                 crimp_settle_time_s=0.0005, axial_step_mm=1.0 / 30.0, blooming_predictor=False,
+                                 newton_extra_iterations=3, newton_line_search="bt", wall_edge_length_mm=0.55),
+                          "blooming")):
+        words = shlex.split(support.shell_command(["--case", "I"], params, stop=stop, out=Path("a b")))
+        assert words[:2] == ["contour-fenicsx", "deploy"]
+        args = build_parser().parse_args(words[1:])
+        assert parameters_from_args(args) == params, words
+        assert args.stop_after == stop and args.case == "I" and args.out == "a b"
 
 
 def test_a_release_height_against_the_wall_on_the_axis_is_refused(tmp_path, capsys):
     """Case III: its dome point lies off the catheter axis, so a release height the dome height would allow puts
-    the tip against the wall on the axis; the demo refuses it before any deployment."""
+    the tip against the wall on the axis; the deployment refuses it before any stage."""
     demo = load_demo("demo_case_III")
     out = tmp_path / "high"
     assert demo.main(["--release-height", "5.8", "--wires-per-layer", "4", "--out", str(out)]) == 2
-    err = capsys.readouterr().err
-    assert "release height 5.8 mm" in err and "--release-height between 0 and" in err
-    assert not (out / "metrics.json").exists()
+    captured = capsys.readouterr()
+    assert "release height 5.8 mm" in captured.err and "--release-height" in captured.err
+    assert not (out / "metrics.json").exists() and not (out / "checkpoints" / "crimp.json").exists()
+    # the bound the demo printed is the one the deployment applies: below the dome height, from the wall on the axis
+    text = " ".join(captured.out.split())
+    bound = float(text.split("this anatomy allows 0 to ")[1].split(" mm")[0])
+    dome = float(text.split("deg off the catheter axis and ")[1].split(" mm")[0])
+    assert bound < 5.8 < dome - 0.5
 
 
 def test_the_imported_surface_demo_takes_a_surface_in_mm_with_its_neck_plane(tmp_path, capsys):
-    from contour_fenicsx.io.surfaces import write_surface
-    from contour_fenicsx.meshes.anatomy import generate_sphere_on_tube
-
     demo = load_demo("demo_imported_surface")
-    with pytest.raises(SystemExit):  # a surface needs its neck plane
+    with pytest.raises(SystemExit) as usage:  # a surface needs its neck plane
         demo.main(["--surface", str(tmp_path / "a.stl")])
+    assert usage.value.code == 2 and "--neck-point" in capsys.readouterr().err
     a = generate_sphere_on_tube(tube_radius_mm=1.5, tube_length_mm=4.0, sphere_radius_mm=3.0, edge_length_mm=0.4)
     surface = write_surface(tmp_path / "lumen.vtp", a.points + np.array([10.0, -3.0, 2.0]), a.triangles)
     out = tmp_path / "run"
