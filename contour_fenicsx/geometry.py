@@ -12,7 +12,7 @@ and the wall meshes need to know about a triangle surface lives here, once:
 * measures: triangle areas and shape quality, dihedral angles, lengths,
   vector areas and centroids of loops, enclosed volumes;
 * queries: ray-surface crossings, nearest hits of a bundle of rays, nearest
-  points of a point cloud;
+  points of a point cloud, triangles that pass through each other;
 * repairs: merging duplicate points, dropping unused points.
 
 No dolfinx or gmsh here: the functions take ``points`` (n, 3) and
@@ -472,6 +472,78 @@ def nearest_ray_hits(origin: np.ndarray, dirs: np.ndarray, tri_pts: np.ndarray, 
     return out
 
 
+def _segments_cross_triangles(a: np.ndarray, b: np.ndarray, tri: np.ndarray, tol: float) -> np.ndarray:
+    """Whether each segment ``a[i] b[i]`` passes through the inside of triangle ``tri[i]`` (k, 3, 3).
+
+    Strictly: the crossing lies more than ``tol`` (relative) inside the
+    segment and the triangle, so that touching at an edge or corner does not
+    count.
+    """
+    v0 = tri[:, 0]
+    e1, e2 = tri[:, 1] - v0, tri[:, 2] - v0
+    d = b - a
+    h = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, h)
+    scale = np.sqrt(np.einsum("ij,ij->i", e1, e1) * np.einsum("ij,ij->i", e2, e2) * np.einsum("ij,ij->i", d, d))
+    ok = np.abs(det) > 1e-9 * scale  # not parallel to the triangle
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    s = a - v0
+    u = inv * np.einsum("ij,ij->i", s, h)
+    q = np.cross(s, e1)
+    v = inv * np.einsum("ij,ij->i", d, q)
+    t = inv * np.einsum("ij,ij->i", e2, q)
+    return ok & (u > tol) & (v > tol) & (u + v < 1 - tol) & (t > tol) & (t < 1 - tol)
+
+
+def self_intersections(points: np.ndarray, triangles: np.ndarray, *, chunk: int = 20_000) -> np.ndarray:
+    """Pairs of triangles (k, 2) that pass through each other; triangles sharing a corner are not tested.
+
+    Two triangles are reported when an edge of one crosses the inside of the
+    other (coplanar overlaps are not looked for). Candidates are the pairs
+    whose bounding spheres (about the centroids) overlap, found with a k-d
+    tree, ``chunk`` triangles at a time; the few triangles much larger than
+    the rest search farther, so that one long sliver does not widen every
+    search.
+    """
+    p = np.asarray(points, dtype=float)
+    t = np.asarray(triangles, dtype=np.int64)
+    if len(t) < 2:
+        return np.empty((0, 2), dtype=np.int64)
+    corners = p[t]
+    cen = corners.mean(axis=1)
+    rad = np.linalg.norm(corners - cen[:, None, :], axis=2).max(axis=1)
+    cut = 2.0 * float(np.median(rad))
+    big = rad > cut
+    small_r = float(rad[~big].max()) if np.any(~big) else cut
+    # a small triangle meets the small ones within rad + small_r; a big one anything within rad + max(rad)
+    reach = rad + np.where(big, max(small_r, float(rad.max())), small_r)
+    tree = cKDTree(cen)
+    found = []
+    for k in range(0, len(t), chunk):
+        ids = np.arange(k, min(k + chunk, len(t)))
+        hits = tree.query_ball_point(cen[ids], reach[ids])
+        counts = np.fromiter((len(h) for h in hits), dtype=np.int64, count=len(ids))
+        if counts.sum() == 0:
+            continue
+        c = np.c_[np.repeat(ids, counts), np.concatenate([np.asarray(h, dtype=np.int64) for h in hits])]
+        c = c[c[:, 0] != c[:, 1]]
+        ta, tb = t[c[:, 0]], t[c[:, 1]]
+        shared = (ta[:, :, None] == tb[:, None, :]).any(axis=(1, 2))
+        near = np.linalg.norm(cen[c[:, 0]] - cen[c[:, 1]], axis=1) <= rad[c[:, 0]] + rad[c[:, 1]]
+        c = c[~shared & near]
+        if len(c) == 0:
+            continue
+        ca, cb = corners[c[:, 0]], corners[c[:, 1]]
+        hit = np.zeros(len(c), dtype=bool)
+        for i0, i1 in ((0, 1), (1, 2), (2, 0)):
+            hit |= _segments_cross_triangles(ca[:, i0], ca[:, i1], cb, 1e-9)
+            hit |= _segments_cross_triangles(cb[:, i0], cb[:, i1], ca, 1e-9)
+        found.append(c[hit])
+    if not found:
+        return np.empty((0, 2), dtype=np.int64)
+    return np.unique(np.sort(np.concatenate(found), axis=1), axis=0)
+
+
 def nearest_point_distances(points: np.ndarray, queries: np.ndarray) -> np.ndarray:
     """Distance from each of ``queries`` (k, 3) to the nearest of ``points`` (n, 3)."""
     return cKDTree(points).query(queries)[0]
@@ -530,6 +602,7 @@ __all__ = [
     "orientation_components",
     "plane_basis",
     "ray_crossings",
+    "self_intersections",
     "triangle_areas",
     "triangle_components",
     "triangle_quality",

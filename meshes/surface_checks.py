@@ -2,8 +2,9 @@
 
 Used by the anatomy import (raw segmentations), the anatomy container and
 the wall model (before any assembly): degenerate triangles, non-manifold
-edges and vertices, inconsistent orientation and surfaces in the wrong unit
-are found here and reported with an :class:`~contour_fenicsx.errors.InputError`
+edges and vertices, inconsistent orientation, self-intersections, damaged
+coordinates, surfaces in the wrong unit and sacs that no device suits are
+found here and reported with an :class:`~contour_fenicsx.errors.InputError`
 that names the problem and where it is. The facts they rest on (edges,
 orientation, areas) are in :mod:`contour_fenicsx.geometry`.
 """
@@ -20,12 +21,23 @@ from contour_fenicsx.geometry import (
     edge_topology,
     edge_triangle_pairs,
     orientation_components,
+    self_intersections,
     triangle_areas,
 )
 
 #: Smallest extent (largest bounding-box side), in mm, of a surface taken as mm: the smallest Contour device
 #: is 5 mm across, so a whole lumen surface (sac and vessels) smaller than this cannot hold one.
 MIN_EXTENT_MM = 4.0
+
+#: Smallest and largest Contour device diameters, mm.
+DEVICE_DIAMETER_RANGE_MM = (5.0, 14.0)
+
+#: A device of diameter D suits a sac of equivalent diameter d when ``lo d <= D <= hi d`` (the deployment's
+#: size check warns outside this band).
+DEVICE_TO_SAC_RATIO = (0.6, 1.6)
+
+#: Coordinates larger than this (in any unit) are damage, not anatomy (1 km in mm, 1 m in micrometres).
+MAX_COORDINATE = 1e6
 
 
 def check_surface(
@@ -122,7 +134,8 @@ def check_units(points: np.ndarray, *, what: str = "surface") -> None:
 
     Less than 0.2 units across: metres (an aneurysm with its vessels is
     10-80 mm). From 0.2 to :data:`MIN_EXTENT_MM`: centimetres, since in mm
-    it would be smaller than the smallest device. More than 1000 units:
+    it would be smaller than the smallest device (or inches: the message
+    gives both factors). More than 1000 units:
     micrometres. A surface in centimetres that is 4-8 units across passes
     this check; the deployment's size check then warns that the device is
     far too large for the sac.
@@ -135,7 +148,8 @@ def check_units(points: np.ndarray, *, what: str = "surface") -> None:
     if extent < MIN_EXTENT_MM:
         raise InputError(
             f"{what} is only {extent:.3g} units across: as mm it could not hold the smallest (5 mm) device, so it "
-            f"looks like centimetres, not mm; scale by 10 (--scale 10)"
+            f"looks like centimetres or inches, not mm; scale by 10 (--scale 10) for centimetres, by 25.4 "
+            f"(--scale 25.4) for inches"
         )
     if extent > 1000.0:
         raise InputError(
@@ -143,4 +157,68 @@ def check_units(points: np.ndarray, *, what: str = "surface") -> None:
         )
 
 
-__all__ = ["MIN_EXTENT_MM", "check_surface", "check_units", "check_vertex_manifold"]
+def check_coordinates(points: np.ndarray, *, what: str = "surface") -> None:
+    """Refuse NaN, infinite or huge (above :data:`MAX_COORDINATE`) coordinates, naming the first such point."""
+    p = np.asarray(points, dtype=float)
+    bad = ~np.all(np.isfinite(p), axis=1)
+    if np.any(bad):
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(
+            f"{what}: {int(bad.sum())} point(s) with NaN or infinite coordinates, first #{i} {p[i].tolist()}; "
+            "repair the surface or export it again"
+        )
+    big = np.abs(p).max(axis=1) > MAX_COORDINATE
+    if np.any(big):
+        i = int(np.flatnonzero(big)[0])
+        raise InputError(
+            f"{what}: {int(big.sum())} point(s) with huge coordinates, first #{i} at {np.round(p[i], 3).tolist()} "
+            f"(beyond {MAX_COORDINATE:g} in any unit): damaged points, not anatomy; repair the surface or export it again"
+        )
+
+
+def check_self_intersections(points: np.ndarray, triangles: np.ndarray, *, what: str = "surface") -> None:
+    """Refuse a surface whose triangles pass through each other (see :func:`~contour_fenicsx.geometry.self_intersections`)."""
+    pairs = self_intersections(points, triangles)
+    if len(pairs):
+        p, t = np.asarray(points, dtype=float), np.asarray(triangles, dtype=np.int64)
+        i, j = (int(x) for x in pairs[0])
+        where = np.round(0.5 * (p[t[i]].mean(axis=0) + p[t[j]].mean(axis=0)), 3).tolist()
+        raise InputError(
+            f"{what}: the surface intersects itself ({len(pairs)} pair(s) of triangles pass through each other, "
+            f"the first near {where}); repair the segmentation so that the wall does not cross itself"
+        )
+
+
+def check_sac_size(volume_mm3: float, *, what: str = "surface") -> None:
+    """Refuse a sac that no Contour device size suits (see :data:`DEVICE_DIAMETER_RANGE_MM`, :data:`DEVICE_TO_SAC_RATIO`).
+
+    The sac's equivalent diameter is that of the sphere of its volume.
+    """
+    d = (6.0 * max(float(volume_mm3), 0.0) / np.pi) ** (1.0 / 3.0)
+    (d_min, d_max), (lo, hi) = DEVICE_DIAMETER_RANGE_MM, DEVICE_TO_SAC_RATIO
+    hint = ("check the units (--scale) and that the neck plane (--neck-point, --neck-normal) or the rim points cut "
+            "off the whole sac")
+    if hi * d < d_min:
+        raise InputError(
+            f"{what}: the sac (volume {volume_mm3:.3g} mm^3, equivalent diameter {d:.3g} mm) is too small for the "
+            f"smallest device ({d_min:g} mm needs a sac of at least {d_min / hi:.3g} mm); {hint}"
+        )
+    if lo * d > d_max:
+        raise InputError(
+            f"{what}: the sac (volume {volume_mm3:.4g} mm^3, equivalent diameter {d:.3g} mm) is too large for the "
+            f"largest device ({d_max:g} mm suits a sac of at most {d_max / lo:.3g} mm); {hint}"
+        )
+
+
+__all__ = [
+    "DEVICE_DIAMETER_RANGE_MM",
+    "DEVICE_TO_SAC_RATIO",
+    "MAX_COORDINATE",
+    "MIN_EXTENT_MM",
+    "check_coordinates",
+    "check_sac_size",
+    "check_self_intersections",
+    "check_surface",
+    "check_units",
+    "check_vertex_manifold",
+]

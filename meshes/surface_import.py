@@ -4,13 +4,15 @@ Pipeline (:func:`import_surface`):
 
 1. read (STL, VTP, PLY, OBJ, VTK; mixed polygons are split into triangles)
    and scale;
-2. clean: merge duplicate points (within 1e-6 of the bounding-box
+2. clean: drop unreferenced points, refuse NaN, infinite or huge
+   coordinates, merge duplicate points (within 1e-6 of the bounding-box
    diagonal), drop repeated and duplicated triangles, collapse the shortest
    edge of zero-area triangles, drop disconnected debris smaller than 1% of
-   the area (a warning says so); refuse non-manifold edges and vertices, and
-   several large pieces;
+   the area (a warning says so); refuse non-manifold edges and vertices,
+   self-intersections, and several large pieces;
 3. check units: a surface less than 4 mm across is refused as metres
-   (< 0.2) or centimetres, one more than 1000 mm across as micrometres;
+   (< 0.2) or centimetres/inches, one more than 1000 mm across as
+   micrometres;
 4. orient the triangles consistently and outward (the lumen closed by flat
    caps at its open ends has a positive volume); trim triangles folded back
    at open ends (trimming artefacts, see :func:`trim_folded_ends`);
@@ -20,12 +22,16 @@ Pipeline (:func:`import_surface`):
 6. neck (optional): cut the surface along the zero level of
    ``f = (x - p) . n`` (neck plane) or of a surface through user-given rim
    points, take the closed cut loop around the neck point whose side without
-   outlets is the sac, split the triangles along it;
+   outlets is the sac, split the triangles along it; refuse a sac that no
+   device size suits (:func:`~contour_fenicsx.meshes.surface_checks.check_sac_size`);
 7. remesh with gmsh: the pieces become discrete surfaces and the rim and
    outlet loops discrete curves, reparametrized
    (``classifySurfaces(..., forReparametrization=True)`` and
    ``createGeometry``) and meshed with a uniform target edge length; the
    rim stays a chain of mesh edges, now in the neck plane to round-off.
+
+The repairs made are listed, one sentence each, in the anatomy's
+``source["repairs"]`` (``anatomy.json``), the counts in ``source["cleanup"]``.
 """
 
 from __future__ import annotations
@@ -42,6 +48,7 @@ from contour_fenicsx import tags
 from contour_fenicsx.errors import InputError, require_positive
 from contour_fenicsx.geometry import (
     boundary_loops,
+    cone_closed_volume,
     dihedral_angles_deg,
     drop_unused_points,
     edge_topology,
@@ -59,7 +66,14 @@ from contour_fenicsx.io.surfaces import read_surface
 from contour_fenicsx.log import get_logger
 from contour_fenicsx.meshes.anatomy_data import Anatomy, assemble_anatomy
 from contour_fenicsx.meshes.gmsh_session import gmsh_model, set_uniform_size
-from contour_fenicsx.meshes.surface_checks import check_surface, check_units, check_vertex_manifold
+from contour_fenicsx.meshes.surface_checks import (
+    check_coordinates,
+    check_sac_size,
+    check_self_intersections,
+    check_surface,
+    check_units,
+    check_vertex_manifold,
+)
 
 log = get_logger(__name__)
 
@@ -126,28 +140,44 @@ class ImportOptions:
 
 
 def clean_surface(points: np.ndarray, triangles: np.ndarray, *, what: str = "surface") -> tuple[np.ndarray, np.ndarray, dict]:
-    """Merge duplicate points, drop repeated/duplicated/zero-area triangles.
+    """Drop unreferenced points, merge duplicate points, drop repeated/duplicated/zero-area triangles.
 
     Zero-area triangles with three distinct corners (needles and caps) are
     removed by collapsing their shortest edge, which keeps the surface
-    closed around them. Returns the cleaned points, triangles and a report
-    of what was changed.
+    closed around them. Points no triangle uses are dropped first (so that a
+    stray point cannot set the merge tolerance or fail the coordinate check).
+    Returns the cleaned points, triangles and a report of what was changed
+    (counts; :func:`repair_notes` words them).
+
+    Raises:
+        InputError: no triangles, vertex indices out of range, NaN, infinite
+            or huge coordinates, or nothing left after the cleanup.
     """
     p = np.asarray(points, dtype=float)
     t = np.asarray(triangles, dtype=np.int64)
     if len(t) == 0:
         raise InputError(f"{what}: the surface has no triangles")
-    if not np.all(np.isfinite(p)):
-        raise InputError(f"{what}: points contain NaN or infinite coordinates")
+    if p.ndim != 2 or p.shape[1] != 3 or t.ndim != 2 or t.shape[1] != 3:
+        raise InputError(f"{what}: expected points (n, 3) and triangles (m, 3), got {p.shape} and {t.shape}")
+    if t.min() < 0 or t.max() >= len(p):
+        raise InputError(f"{what}: triangle vertex indices outside 0..{len(p) - 1}; the file is damaged: export it again")
+    report = {"input_points": int(len(p)), "input_triangles": int(len(t))}
+    unused = int(len(p) - len(np.unique(t)))
+    if unused:
+        p, t = drop_unused_points(p, t)
+    report["unreferenced_points"] = unused
+    check_coordinates(p, what=what)
     diag = float(np.linalg.norm(p.max(axis=0) - p.min(axis=0)))
     if diag == 0.0:
         raise InputError(f"{what}: all points coincide")
-    report = {"input_points": int(len(p)), "input_triangles": int(len(t))}
     p, t, merged = merge_close_points(p, t, 1e-6 * diag)
     report["merged_points"] = merged
     collapsed = 0
+    repeated = -1
     for _ in range(20):
         rep = (t[:, 0] == t[:, 1]) | (t[:, 1] == t[:, 2]) | (t[:, 2] == t[:, 0])
+        if repeated < 0:
+            repeated = int(rep.sum())  # in the input (after merging), not made by the collapses below
         t = t[~rep]
         areas = triangle_areas(p, t)
         if len(t) == 0:
@@ -172,6 +202,7 @@ def clean_surface(points: np.ndarray, triangles: np.ndarray, *, what: str = "sur
     else:
         raise InputError(f"{what}: zero-area triangles could not be removed; repair the surface")
     report["collapsed_edges"] = collapsed
+    report["repeated_corner_triangles"] = repeated
     # duplicated triangles (same three corners)
     key = np.sort(t, axis=1)
     _, keep = np.unique(key, axis=0, return_index=True)
@@ -246,8 +277,35 @@ def prepare_surface(
     if folded:
         p, t = drop_unused_points(p, t)
     check_vertex_manifold(p, t, what=what)
+    check_self_intersections(p, t, what=what)
+    t_in = t
     t, report["flipped_triangles"] = orient_outward(p, t, what=what)
+    report["reoriented_triangles"] = int(np.sum(np.any(t != t_in, axis=1)))
     return p, t, report
+
+
+def repair_notes(report: dict) -> list[str]:
+    """The repairs a cleanup report (of :func:`prepare_surface`) records, one sentence each; empty if none."""
+    r = report
+    notes = []
+    if r.get("unreferenced_points"):
+        notes.append(f"dropped {r['unreferenced_points']} unreferenced point(s) (used by no triangle)")
+    if r.get("merged_points"):
+        notes.append(f"merged {r['merged_points']} duplicate point(s) (closer than 1e-6 of the diagonal)")
+    if r.get("repeated_corner_triangles"):
+        notes.append(f"dropped {r['repeated_corner_triangles']} triangle(s) with a repeated corner")
+    if r.get("collapsed_edges"):
+        notes.append(f"removed zero-area triangles by collapsing {r['collapsed_edges']} edge(s)")
+    if r.get("duplicate_triangles"):
+        notes.append(f"dropped {r['duplicate_triangles']} duplicate triangle(s)")
+    if r.get("dropped_pieces"):
+        notes.append(f"dropped {r['dropped_pieces']} small disconnected piece(s)")
+    if r.get("trimmed_folded_triangles"):
+        notes.append(f"trimmed {r['trimmed_folded_triangles']} folded triangle(s) at open ends")
+    if r.get("reoriented_triangles"):
+        notes.append(f"reoriented {r['reoriented_triangles']} triangle(s) consistently and outward "
+                     f"({r.get('flipped_triangles', 0)} disagreed with their neighbours)")
+    return notes
 
 
 # ---------------------------------------------------------------------------
@@ -355,6 +413,7 @@ class NeckCut:
     rim: np.ndarray  # ordered vertex loop
     normal: np.ndarray  # into the sac
     center: np.ndarray  # neck point used to choose the loop
+    reversed_normal: bool = False  # the given plane normal pointed away from the sac
 
 
 def _cut_candidates(p: np.ndarray, t: np.ndarray, f: np.ndarray):
@@ -480,6 +539,7 @@ def cut_neck(
             return (x - c) @ n
 
         desc = f"the neck plane through {np.round(c, 3).tolist()} with normal {np.round(n, 3).tolist()}"
+        fix = "move the neck point (--neck-point) into the neck and turn the plane (--neck-normal) across the neck"
     elif isinstance(neck, RimPoints):
         fun, c, n = _rim_level_set(neck.points)
         tree_d = nearest_point_distances(p, np.asarray(neck.points, float))
@@ -491,6 +551,7 @@ def cut_neck(
                 "from the surface; give points on the wall along the neck"
             )
         desc = "the surface through the rim points"
+        fix = "give rim points (--rim-points) on the wall, in order around the neck"
     else:
         raise InputError("neck must be a NeckPlane or RimPoints")
     f = fun(p)
@@ -515,9 +576,10 @@ def cut_neck(
             area = abs(0.5 * np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1]))
             cand.append((area, le, lt))
     if not cand:
+        dist = float(nearest_point_distances(p, c[None, :])[0])
         raise InputError(
-            f"{what}: {desc} does not cut the surface in a closed loop around the neck point; "
-            "put the neck point inside the neck and the plane across the neck"
+            f"{what}: {desc} does not cut the surface in a closed loop around the neck point "
+            f"({dist:.3g} mm from the nearest surface point); {fix}"
         )
     cand.sort(key=lambda x: x[0])
     for _, le, lt in cand:
@@ -536,15 +598,17 @@ def cut_neck(
             continue
         sac = region == free[0]
         side = float(np.mean(fun(pts[np.unique(tri[sac])])))
-        if side < 0:
+        flipped = side < 0
+        if flipped:
             if isinstance(neck, NeckPlane):
                 log.warning("the neck normal pointed away from the sac; reversed it")
             n = -n
         labels = np.where(sac, tags.SAC, tags.PARENT_VESSEL).astype(np.int32)
-        return NeckCut(points=pts, triangles=tri, labels=labels, rim=rim, normal=n, center=c)
+        return NeckCut(points=pts, triangles=tri, labels=labels, rim=rim, normal=n, center=c,
+                       reversed_normal=flipped and isinstance(neck, NeckPlane))
     raise InputError(
         f"{what}: {desc} does not cut a closed loop around a sac: every loop it cuts around the neck point has "
-        "open vessel ends on both sides (it cuts across the parent vessel); move the plane to the neck"
+        f"open vessel ends on both sides (it cuts across the parent vessel); {fix}"
     )
 
 
@@ -667,8 +731,12 @@ def import_surface(
     order = sorted(range(len(outlets)), key=lambda i: -outlets[i]["diameter_mm"])
     outlet_points = [outlets[i]["center"] for i in order]
     curves = [o["vertices"] for o in outlets]
+    repairs = repair_notes(report)
     if neck is not None:
         cut = cut_neck(p, t, outlets, neck, what=what)
+        check_sac_size(cone_closed_volume(cut.points, cut.triangles[cut.labels == tags.SAC], cut.center), what=what)
+        if cut.reversed_normal:
+            repairs.append("reversed the neck normal, which pointed away from the sac (into the parent vessel)")
         p, t, labels = cut.points, cut.triangles, cut.labels
         curves = [cut.rim] + curves
         normal = cut.normal if isinstance(neck, NeckPlane) else None
@@ -682,7 +750,7 @@ def import_surface(
         normal, neck_src = None, None
     new_p, new_t, new_lab = remesh(p, t, labels, curves, edge_length_mm=h, feature_angle_deg=options.feature_angle_deg)
     src.update({"scale": float(options.scale), "edge_length_mm": h, "neck": neck_src, "cleanup": report,
-                "feature_angle_deg": options.feature_angle_deg})
+                "repairs": repairs, "feature_angle_deg": options.feature_angle_deg})
     a = assemble_anatomy(new_p, new_t, new_lab, neck_normal=normal, outlet_order=outlet_points, name=name, source=src)
     q = float(triangle_quality(a.points, a.triangles).min())
     if q < 0.2:

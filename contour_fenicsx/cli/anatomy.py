@@ -3,7 +3,9 @@
 Writes into ``--out`` the anatomy folder that ``contour-fenicsx deploy
 --anatomy DIR`` (and :func:`contour_fenicsx.anatomy.load_anatomy`) reads:
 ``anatomy.json`` (outlets, neck, source, summary), ``wall.vtp`` (the tagged
-triangles) and ``anatomy.png`` (the picture), plus ``manifest.json``.
+triangles) and ``anatomy.png`` (the picture), plus ``manifest.json``. For an
+imported surface the JSON summary also lists the repairs the import made
+(``repairs``, as in ``anatomy.json``'s ``source.repairs``).
 """
 
 from __future__ import annotations
@@ -97,6 +99,10 @@ def run(args: argparse.Namespace, *, out, comm) -> dict:
 
     anatomy = on_rank0(comm, build)
     summary = anatomy.summary()
+    if args.surface is not None:  # what the import had to repair (also in anatomy.json, source.repairs)
+        summary["repairs"] = list(anatomy.source.get("repairs", []))
+        for note in summary["repairs"]:
+            log.info("%s: repaired: %s", anatomy.name, note)
 
     # the deployment builds exactly this mesh: check that the tags survive distribution
     wm = wall_mesh(anatomy, comm)

@@ -64,6 +64,68 @@ def _polydata_triangles(poly) -> np.ndarray:
     return np.asarray(tris, dtype=np.int64).reshape(-1, 3)
 
 
+def _stl_is_ascii(path: Path) -> bool:
+    """Whether an STL file is ASCII: it starts with ``solid`` and is not a binary STL of exactly the right size.
+
+    (Some exporters begin the 80-byte header of a binary STL with ``solid``.)
+    """
+    with open(path, "rb") as f:
+        head = f.read(84)
+    if not head.lstrip().lower().startswith(b"solid"):
+        return False
+    return not (len(head) == 84 and 84 + 50 * int.from_bytes(head[80:84], "little") == path.stat().st_size)
+
+
+def _binary_stl_problem(path: Path) -> str | None:
+    """What is wrong with the size of a binary STL (its header's triangle count against the bytes), or ``None``."""
+    size = path.stat().st_size
+    if size < 84:
+        return f"it is {size} bytes long, shorter than a binary STL header (84 bytes), and not ASCII STL"
+    with open(path, "rb") as f:
+        count = int(np.frombuffer(f.read(84)[80:], dtype="<u4")[0])
+    expected = 84 + 50 * count
+    whole, rest = divmod(size - 84, 50)
+    if size < expected:
+        return (f"the binary STL header announces {count} triangles ({expected} bytes) but the file has {size} "
+                f"bytes ({whole} complete triangles): it is truncated")
+    if rest == 0 and whole != count:
+        return f"the binary STL header announces {count} triangles but the file holds {whole}: its triangle count is wrong"
+    return None
+
+
+def _stl_content_problem(path: Path, ascii_stl: bool) -> str | None:
+    """Why the STL reader found no surface in ``path``: the first malformed facet or non-finite coordinate."""
+    if not ascii_stl:
+        count = (path.stat().st_size - 84) // 50
+        rec = np.fromfile(path, dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")], count=count, offset=84)
+        bad = np.flatnonzero(~np.isfinite(rec["v"]).all(axis=(1, 2)))
+        if len(bad):
+            return f"triangle #{int(bad[0])} (of {count}) has NaN or infinite coordinates"
+        return None
+    facet, nv = 0, -1
+    for k, line in enumerate(path.read_text(errors="replace").splitlines(), start=1):
+        w = line.split()
+        if not w:
+            continue
+        if w[0] == "facet":
+            facet, nv = facet + 1, 0
+        elif w[0] == "vertex":
+            if len(w) != 4:
+                return f"line {k}: a vertex needs three coordinates, got {line.strip()!r}"
+            try:
+                xyz = [float(x) for x in w[1:]]
+            except ValueError:
+                return f"line {k}: coordinates that are not numbers: {line.strip()!r}"
+            if not all(np.isfinite(xyz)):
+                return f"line {k}: NaN or infinite coordinates"
+            nv += 1
+        elif w[0] == "endfacet" and nv != 3:
+            return f"facet {facet} (ending on line {k}) has {nv} vertices, not 3"
+    if facet == 0:
+        return "it holds no facet: neither ASCII STL nor a complete binary STL (truncated?)"
+    return None
+
+
 def read_surface(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """Read a surface file into points (n, 3) float64 and triangles (m, 3) int64.
 
@@ -74,7 +136,10 @@ def read_surface(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 
     Raises:
         InputError: the file is missing, empty, of an unknown type,
-            unreadable, or holds no polygons.
+            unreadable, or holds no polygons; for STL files also a truncated
+            binary file or a wrong triangle count in its header, and (when
+            the reader finds nothing) the first malformed ASCII facet or
+            non-finite coordinate.
     """
     import pyvista as pv  # lazy: pyvista loads VTK, only reading, writing and pictures need it
 
@@ -87,7 +152,12 @@ def read_surface(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     if suffix not in SURFACE_SUFFIXES:
         raise InputError(f"surface file {path}: unknown type {suffix!r}; give one of {', '.join(SURFACE_SUFFIXES)}")
     if path.stat().st_size == 0:
-        raise InputError(f"surface file {path} is empty")
+        raise InputError(f"surface file {path} is empty; export the surface again")
+    ascii_stl = suffix == ".stl" and _stl_is_ascii(path)
+    if suffix == ".stl" and not ascii_stl:
+        problem = _binary_stl_problem(path)
+        if problem is not None:
+            raise InputError(f"surface file {path}: {problem}; export it again")
     try:
         with _quiet_vtk():
             data = pv.read(str(path))
@@ -99,6 +169,9 @@ def read_surface(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         with _quiet_vtk():
             data = data.extract_surface()
     if data.n_points == 0 or data.n_cells == 0:
+        problem = _stl_content_problem(path, ascii_stl) if suffix == ".stl" else None
+        if problem is not None:
+            raise InputError(f"cannot read surface file {path}: {problem}; repair the file or export it again")
         raise InputError(f"cannot read surface file {path}: it holds no surface (unreadable or not a {suffix} surface)")
     tri = _polydata_triangles(data)
     if len(tri) == 0:
