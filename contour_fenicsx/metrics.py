@@ -11,7 +11,11 @@ the device is in contact at rim point ``i``:
   maximal run of consecutive uncovered points; runs wrap across the start of
   the polyline;
 * equivalent areas (eq. 18): ``A_neck_eq = L_neck^2 / (4 pi)`` and
-  ``A_contact_eq = eta_cov A_neck_eq``.
+  ``A_contact_eq = eta_cov A_neck_eq``;
+* neck porosity (:func:`neck_porosity_metrics`, method in
+  :mod:`contour_fenicsx.porosity`): the fraction of the orifice shaded by the
+  wires projected along the neck normal, the pores per mm^2 and their mean
+  hydraulic diameter.
 
 Contact criterion (:func:`rim_contact_indicator`): a rim point is a vertex of
 the wall mesh, so the device is in contact there when the rim *vertex* is in
@@ -39,6 +43,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from contour_fenicsx.errors import InputError
+from contour_fenicsx.porosity import neck_porosity
 
 
 def _rim_weights(rim_points: np.ndarray) -> tuple[np.ndarray, float]:
@@ -99,6 +104,42 @@ def neck_coverage(rim_points: np.ndarray, in_contact: np.ndarray) -> dict[str, f
         "A_neck_eq": A_neck,
         "A_contact_eq": eta * A_neck,
         "L_neck": L,
+    }
+
+
+def neck_porosity_metrics(
+    rim_points: np.ndarray,
+    seg_a: np.ndarray,
+    seg_b: np.ndarray,
+    *,
+    wire_radius_mm: float,
+    normal: np.ndarray,
+    origin: np.ndarray | None = None,
+) -> dict[str, float]:
+    """The neck porosity keys of ``metrics.json`` (:func:`contour_fenicsx.porosity.neck_porosity`).
+
+    Args:
+        rim_points: The neck rim (n, 3), mm; on the neck plane it is the orifice.
+        seg_a: First end points of the device's wire segments, mm.
+        seg_b: Their second end points, mm.
+        wire_radius_mm: Wire radius.
+        normal: Neck normal (into the sac), the projection direction.
+        origin: A point of the neck plane (default: the rim's mean).
+
+    Returns:
+        ``neck_metal_coverage`` (-), ``neck_pore_density_per_mm2`` and
+        ``neck_mean_pore_diameter_mm`` (mean hydraulic diameter of the pores);
+        NaN where a coordinate is not finite.
+    """
+    if not (np.all(np.isfinite(np.asarray(seg_a, dtype=float))) and np.all(np.isfinite(np.asarray(seg_b, dtype=float)))
+            and np.all(np.isfinite(np.asarray(rim_points, dtype=float)))):
+        nan = float("nan")  # a state that went non-finite has no porosity (the other metrics say why)
+        return {"neck_metal_coverage": nan, "neck_pore_density_per_mm2": nan, "neck_mean_pore_diameter_mm": nan}
+    p = neck_porosity(rim_points, seg_a, seg_b, wire_radius_mm=wire_radius_mm, normal=normal, origin=origin)
+    return {
+        "neck_metal_coverage": p.metal_coverage,
+        "neck_pore_density_per_mm2": p.pore_density_per_mm2,
+        "neck_mean_pore_diameter_mm": p.mean_pore_diameter_mm,
     }
 
 

@@ -40,7 +40,7 @@ from contour_fenicsx.errors import InputError
 from contour_fenicsx.geometry import nearest_ray_hits
 from contour_fenicsx.meshes.braid import BraidGeometry, RigidTransform
 from contour_fenicsx.meshes.braid_diagnostics import braid_diagnostics
-from contour_fenicsx.metrics import neck_coverage, rim_contact_indicator, rim_patches
+from contour_fenicsx.metrics import neck_coverage, neck_porosity_metrics, rim_contact_indicator, rim_patches
 
 
 @dataclass(frozen=True)
@@ -283,4 +283,6 @@ def placement_report(
         m = neck_coverage(anatomy.rim_points, chi)
         out.update({"eta_cov": m["eta_cov"], "g_max_mm": m["g_max"], "A_neck_eq_mm2": m["A_neck_eq"],
                     "A_contact_eq_mm2": m["A_contact_eq"], "rim_tolerance_mm": rim_tolerance_mm})
+        out.update(neck_porosity_metrics(anatomy.rim_points, geo.x[c[:, 0]], geo.x[c[:, 1]], wire_radius_mm=r,
+                                         normal=anatomy.neck.normal, origin=anatomy.neck.center))
     return out

@@ -14,29 +14,31 @@ itself), for comparison with earlier results.
 
 from __future__ import annotations
 
+from typing import Any
+
 import dolfinx
 import numpy as np
 from mpi4py import MPI
 
-from contour_fenicsx.metrics import neck_coverage, rim_gaps, rim_patches
+from contour_fenicsx.metrics import neck_coverage, neck_porosity_metrics, rim_gaps, rim_patches
 
 #: Clearance, in wire radii, still counted as rim contact (see the module docstring).
 RIM_TOLERANCE_WIRE_RADII = 2.0
 
 
-def _gather_rows(comm, rows: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _gather_rows(comm: Any, rows: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     k = np.concatenate(comm.allgather(keys))
     r = np.concatenate(comm.allgather(rows))
     k, first = np.unique(k, return_index=True)
     return k, r[first]
 
 
-def deformed_rim(wall, rim_vertices: np.ndarray) -> np.ndarray:
+def deformed_rim(wall: Any, rim_vertices: np.ndarray) -> np.ndarray:
     """Current positions of the rim (input vertex indices), ``(n, 3)``, on every rank."""
     return deformed_vertices(wall, rim_vertices)
 
 
-def deformed_vertices(wall, vertices: np.ndarray) -> np.ndarray:
+def deformed_vertices(wall: Any, vertices: np.ndarray) -> np.ndarray:
     """Current positions of wall vertices (input vertex indices), ``(n, 3)``, on every rank (collective)."""
     ids = np.asarray(vertices, dtype=np.int64)
     m = wall.mesh
@@ -50,7 +52,7 @@ def deformed_vertices(wall, vertices: np.ndarray) -> np.ndarray:
     return x[pos]
 
 
-def device_segments(beam) -> tuple[np.ndarray, np.ndarray]:
+def device_segments(beam: Any) -> tuple[np.ndarray, np.ndarray]:
     """End points of every wire segment of the current device, on every rank."""
     m = beam.mesh
     nc = m.topology.index_map(1).size_local
@@ -61,7 +63,7 @@ def device_segments(beam) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
-def device_extent(dep) -> dict:
+def device_extent(dep: Any) -> dict:
     """Where the device's wire points are relative to the neck plane and the wall (collective).
 
     Heights are along the neck normal from the neck plane (positive into the
@@ -103,7 +105,7 @@ def device_extent(dep) -> dict:
     }
 
 
-def deployment_metrics(dep) -> dict:
+def deployment_metrics(dep: Any) -> dict:
     """Metrics of the final state plus the run's figures (collective)."""
     system = dep.system
     wall = dep.wall
@@ -139,6 +141,7 @@ def deployment_metrics(dep) -> dict:
         "g_max_mm": cov["g_max"],
         "A_neck_eq_mm2": cov["A_neck_eq"],
         "A_contact_eq_mm2": cov["A_contact_eq"],
+        **neck_porosity_metrics(rim, a, b, wire_radius_mm=dep.r_wire, normal=n, origin=centre),
         "A_contact_final_mm2": float(sum(st["wall_contact_area_mm2"].values())) if st["wall_contact_area_mm2"] else 0.0,
         "u_tip_final_mm": float(last.get("u_tip_mm", 0.0)),
         "u_tip_axial_final_mm": float(last.get("u_tip_axial_mm", 0.0)),
