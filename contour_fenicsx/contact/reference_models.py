@@ -27,6 +27,7 @@ import ufl
 from mpi4py import MPI
 
 from contour_fenicsx.errors import InputError
+from contour_fenicsx.wall.surfaces import surface_mesh
 
 
 def polyline_mesh(comm: MPI.Comm, wires: Sequence[np.ndarray]) -> tuple[dolfinx.mesh.Mesh, dolfinx.mesh.MeshTags]:
@@ -68,15 +69,11 @@ def polyline_mesh(comm: MPI.Comm, wires: Sequence[np.ndarray]) -> tuple[dolfinx.
 
 
 def triangle_mesh(comm: MPI.Comm, points: np.ndarray, triangles: np.ndarray) -> dolfinx.mesh.Mesh:
-    """A triangle surface mesh in 3D from points (read on rank 0) and triangles."""
-    if comm.rank == 0:
-        x = np.asarray(points, dtype=float)
-        c = np.asarray(triangles, dtype=np.int64)
-    else:
-        x = np.zeros((0, 3))
-        c = np.zeros((0, 3), dtype=np.int64)
-    el = ufl.Mesh(basix.ufl.element("Lagrange", "triangle", 1, shape=(3,)))
-    return dolfinx.mesh.create_mesh(comm, c, el, x)
+    """A triangle surface mesh in 3D from points (read on rank 0) and triangles, as given (no ghosts, no reorientation).
+
+    The mesh of :func:`contour_fenicsx.wall.surfaces.surface_mesh`, the one surface builder.
+    """
+    return surface_mesh(comm, points, triangles, orient=False, check=False, ghost_mode="none").mesh
 
 
 def rectangle_surface(comm: MPI.Comm, *, lx: float, ly: float, nx: int, ny: int, z: float = 0.0,
