@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import dolfinx
 import numpy as np
-from mpi4py import MPI
 
 from contour_fenicsx.errors import InputError
+from contour_fenicsx.geometry import boundary_loops, enclosed_volume, triangle_areas
 from contour_fenicsx.tags import OUTLET_BASE
 from contour_fenicsx.wall.options import CLAMPED_MARKER
 
@@ -60,24 +60,31 @@ def clamped_and_free_facets(
 def outward_sign(mesh: dolfinx.mesh.Mesh) -> float | None:
     """+1 if the cell normals point away from the enclosed lumen, -1 if towards it, None if flat (collective).
 
-    The criterion: the sign of ``sum_cells A (centroid - c) . n`` with ``c``
-    the area-weighted centroid of the surface, i.e. the volume the surface
-    encloses seen from ``c``; below ``1e-3 A^(3/2)`` the surface is flat.
+    The criterion is the package's one orientation criterion
+    (:func:`contour_fenicsx.geometry.orient_outward`): the sign of the volume
+    of the surface closed by fans over its boundary loops, computed on rank 0
+    from the gathered surface (input vertex numbering); below
+    ``1e-3 A^(3/2)`` the surface is flat.
     """
     comm = mesh.comm
-    x = mesh.geometry.x
-    dofs = mesh.geometry.dofmaps[0]
     nc = mesh.topology.index_map(2).size_local
-    p = x[dofs[:nc]]
-    n2 = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # 2 A n
-    area2 = np.linalg.norm(n2, axis=1)
-    cen = p.mean(axis=1)
-    a_tot = comm.allreduce(0.5 * area2.sum(), op=MPI.SUM)
-    c = comm.allreduce((0.5 * area2[:, None] * cen).sum(axis=0), op=MPI.SUM) / a_tot
-    s = comm.allreduce(float(np.sum(0.5 * np.einsum("ij,ij->i", cen - c, n2))), op=MPI.SUM)
-    if abs(s) < 1e-3 * a_tot**1.5:
-        return None
-    return 1.0 if s > 0 else -1.0
+    dofs = mesh.geometry.dofmaps[0][:nc]
+    ids = np.asarray(mesh.geometry.input_global_indices, dtype=np.int64)
+    cells = comm.gather(ids[dofs], root=0)
+    nodes = comm.gather((ids, mesh.geometry.x), root=0)
+    sign: float | None = None
+    if comm.rank == 0:
+        assert cells is not None and nodes is not None
+        all_ids = np.concatenate([i for i, _ in nodes])
+        all_x = np.concatenate([x for _, x in nodes])
+        uid, first = np.unique(all_ids, return_index=True)
+        points = all_x[first]
+        tri = np.searchsorted(uid, np.concatenate(cells))
+        area = float(triangle_areas(points, tri).sum())
+        volume = enclosed_volume(points, tri, boundary_loops(tri))
+        if abs(volume) >= 1e-3 * area**1.5:
+            sign = 1.0 if volume > 0 else -1.0
+    return comm.bcast(sign, root=0)
 
 
 def boundary_marking(mesh: dolfinx.mesh.Mesh, facet_tags: dolfinx.mesh.MeshTags | None,
