@@ -258,7 +258,7 @@ def test_a_run_stopped_inside_a_stage_resumes_from_its_partial_checkpoint(staged
     assert "continue with --resume" in capsys.readouterr().err or comm.rank != 0
     assert not (ck / "crimp.json").exists() and not (ck / "crimped_state.npz").exists()
     first = json.loads((ck / "crimp.partial.json").read_text())
-    assert first["after"] is None and len(list(ck.glob(f"crimp.partial.rank*of{comm.size}.pkl"))) == comm.size
+    assert first["after"] is None and (ck / "crimp.partial.state.npz").is_file()
     # resumed inside the crimp: the drive onto the crimped shape is not run again, the settling goes on
     assert _deploy_code(run, anatomy, "--stop-after", "approach", "--max-wall-time", "0", "--resume") == 75
     second = json.loads((ck / "crimp.partial.json").read_text())
@@ -273,7 +273,7 @@ def test_a_run_stopped_inside_a_stage_resumes_from_its_partial_checkpoint(staged
         assert _deploy_code(run, anatomy, "--stop-after", "approach", "--max-wall-time", "0", "--resume") == 75
         part = json.loads((ck / "settle.partial.json").read_text())
         assert part["record"]["steps"] == k and not (ck / "settle.json").exists()
-        assert len(list(ck.glob(f"settle.partial.rank*of{comm.size}.pkl"))) == comm.size
+        assert (ck / "settle.partial.state.npz").is_file() and not list(ck.glob("*.pkl"))
     # a resumed run told to stop before the stage of the partial checkpoint leaves it alone
     assert _deploy(run, anatomy, "--stop-after", "crimp", "--resume")["stopped_after"] == "crimp"
     assert json.loads((ck / "settle.partial.json").read_text())["record"]["steps"] == 2
@@ -330,9 +330,9 @@ def test_a_run_carried_elsewhere_resumes_from_its_newest_state_alone(staged, tmp
     if comm.rank == 0:
         carry_run.pack(work, base / "pack")
         carried = {e["path"] for e in json.loads((base / "pack" / carry_run.MANIFEST).read_text())["files"]}
-        assert f"run/checkpoints/approach.partial.rank0of{comm.size}.pkl" in carried
+        assert "run/checkpoints/approach.partial.state.npz" in carried
         assert "run/checkpoints/crimped_state.npz" in carried and "run/checkpoints/settle.json" in carried
-        assert not any(".pkl" in c and "partial" not in c for c in carried)  # no finished stage's state
+        assert not any(c.endswith(".state.npz") and "partial" not in c for c in carried)  # no finished stage's state
         carry_run.unpack(base / "pack", moved)
         with pytest.raises(SystemExit, match="exists"):
             carry_run.unpack(base / "pack", moved)
@@ -358,7 +358,7 @@ def test_a_run_carried_elsewhere_resumes_from_its_newest_state_alone(staged, tmp
 
     assert main(["deploy", "--anatomy", str(anatomy), *ARGS, "--out", str(moved / "run"), "--stop-after",
                  "approach", "--resume"]) == 2
-    assert "settle.rank0of1.pkl cannot be used" in capsys.readouterr().err
+    assert "settle.state.npz does not exist" in capsys.readouterr().err
 
 
 def test_sigterm_stops_the_run_after_its_step_with_a_checkpoint(staged, tmp_path):

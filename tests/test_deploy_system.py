@@ -333,7 +333,8 @@ def test_wire_wall_contact_switches_on_where_wires_leave_the_catheter(comm):
 
 @pytest.mark.mpi
 def test_stage_checkpoint_round_trip_and_rank_count_check(comm):
-    """A stage checkpoint restores the whole system; a half-written one (no metadata) or another rank count is refused."""
+    """A stage checkpoint restores the whole system; a half-written one (no metadata), one of another format
+    version or one whose state is not the one its metadata names is refused."""
 
 
     system = _crimped_a_little(comm)
@@ -352,11 +353,17 @@ def test_stage_checkpoint_round_trip_and_rank_count_check(comm):
     with pytest.raises(InputError, match="no complete checkpoint"):
         load_stage_checkpoint(folder, "blooming", system, comm=comm)
     comm.barrier()
-    if comm.rank == 0:
+    if comm.rank == 0:  # another format version, then a state that is not the one the metadata names
         m = json.loads((folder / "settle.json").read_text())
-        (folder / "settle.json").write_text(json.dumps(dict(m, ranks=comm.size + 1)))
+        (folder / "settle.json").write_text(json.dumps(dict(m, format_version=1)))
     comm.barrier()
-    with pytest.raises(InputError, match=f"resume with mpirun -n {comm.size + 1}"):
+    with pytest.raises(InputError, match="format version 1.*carry_run.py convert"):
+        load_stage_checkpoint(folder, "settle", system, comm=comm)
+    comm.barrier()
+    if comm.rank == 0:
+        (folder / "settle.json").write_text(json.dumps(dict(m, state_sha256="0" * 64)))
+    comm.barrier()
+    with pytest.raises(InputError, match="is not the state"):
         load_stage_checkpoint(folder, "settle", system, comm=comm)
     system.destroy()
 

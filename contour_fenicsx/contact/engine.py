@@ -637,6 +637,80 @@ class ContactContribution:
         self._cache = {}
         self._cache_key = None
 
+    def checkpoint_parts(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], list[dict]]:
+        """The committed history and the search state as data, keyed by partition-independent ids.
+
+        Returns:
+            (replicated, own, scalars): the arrays every rank holds alike (committed positions, those of the
+            last candidate build, the obstacles' arrays); this rank's own arrays: the friction history by
+            record key ``(slave * n_partner + partner) * n_slot + slot`` (slaves: global piece or segment
+            ids), the candidate pairs of its slaves, the node-pair keys ``min * N + max`` of its candidates
+            and of its matrix pattern; the obstacles' scalar attributes.
+        """
+        rep = {"xn": self.xn}
+        if self._x_build is not None:
+            rep["x_build"] = self._x_build
+        own = {"h_keys": self.h_keys, "h_tau": self.h_tau, "cand_ww": self.cand_ww,
+               "candidate_keys": self._candidate_keys, "pattern_keys": self._pattern_keys}
+        own.update({f"cand_wall{j}": c for j, c in enumerate(self.cand_wall)})
+        scalars = []
+        for i, o in enumerate(self.obstacles):
+            sc = {}
+            for k, v in o.snapshot().items():
+                if isinstance(v, np.ndarray):
+                    rep[f"obstacle{i}.{k}"] = v
+                elif v is None or isinstance(v, (bool, int, float, str)):
+                    sc[k] = v
+                else:
+                    raise InputError(f"obstacle {o.name!r}: attribute {k!r} is not plain data (not checkpointable)")
+            scalars.append(sc)
+        return rep, own, scalars
+
+    def state_from_parts(self, rep: dict[str, np.ndarray], parts: dict[str, list[np.ndarray]],
+                         scalars: list[dict]) -> tuple[dict, dict]:
+        """This rank's (:meth:`snapshot`, :meth:`search_state`) from the :meth:`checkpoint_parts` of every writer.
+
+        Written on as many ranks as this run has (the same partition), each rank takes its own parts.
+        Otherwise each takes the union of the friction history (a key names one slave, so a rank only looks
+        up its own), the candidate pairs whose slave it owns (in slave order), and the node-pair keys built
+        from those (the matrix pattern starts afresh from the candidates).
+        """
+        if len(scalars) != len(self.obstacles) or len(parts["h_keys"]) == 0:
+            raise InputError("the contact state belongs to an engine with other obstacles")
+        if sum(1 for k in parts if k.startswith("cand_wall")) != len(self.cand_wall):
+            raise InputError("the contact search state belongs to an engine with other wall bodies")
+        obstacles = [dict(sc, **{k.split(".", 1)[1]: v for k, v in rep.items() if k.startswith(f"obstacle{i}.")})
+                     for i, sc in enumerate(scalars)]
+        r = self.comm.rank
+        if len(parts["h_keys"]) == self.comm.size:
+            own = {k: v[r] for k, v in parts.items()}
+            h_keys, h_tau = own["h_keys"], own["h_tau"].reshape(-1, 3)
+            cand_ww, cand_wall = own["cand_ww"].reshape(-1, 2), [own[f"cand_wall{j}"].reshape(-1, 2)
+                                                                 for j in range(len(self.cand_wall))]
+            cand_keys, pattern = own["candidate_keys"], own["pattern_keys"]
+        else:
+            hk, ht = np.concatenate(parts["h_keys"]), np.concatenate(parts["h_tau"]).reshape(-1, 3)
+            o = np.argsort(hk, kind="stable")
+            h_keys, h_tau = hk[o], ht[o]
+
+            def mine(name: str, slaves: np.ndarray) -> np.ndarray:
+                c = np.concatenate(parts[name]).reshape(-1, 2)
+                c = c[np.isin(c[:, 0], slaves)]
+                return c[np.argsort(c[:, 0], kind="stable")]
+
+            cand_ww = mine("cand_ww", self.owned_pieces)
+            cand_wall = [mine(f"cand_wall{j}", self.owned_segs) for j in range(len(self.cand_wall))]
+            keys = [K.node_pairs(cand_ww, self.piece_nodes, self.piece_nodes, self.n_nodes)] if len(cand_ww) else []
+            keys += [K.wall_node_pairs(c, self.seg_nodes, self.tri_nodes[j], self.n_nodes)
+                     for j, c in enumerate(cand_wall)]
+            cand_keys = sorted_unique(np.concatenate(keys)) if keys else np.zeros(0, dtype=np.int64)
+            pattern = cand_keys.copy()
+        snap = {"h_keys": np.asarray(h_keys, dtype=np.int64), "h_tau": np.ascontiguousarray(h_tau, dtype=float),
+                "xn": np.array(rep["xn"], dtype=float), "obstacles": obstacles}
+        search = {"x_build": rep.get("x_build"), "cand_ww": cand_ww, "cand_wall": cand_wall,
+                  "candidate_keys": cand_keys, "pattern_keys": pattern}
+        return snap, search
+
     def snapshot(self) -> dict:
         """The committed state (for a stepper that may cut the step)."""
         return {"h_keys": self.h_keys.copy(), "h_tau": self.h_tau.copy(), "xn": self.xn.copy(),

@@ -17,7 +17,8 @@ makes the snap a viscous motion the steps can follow.
 
 The crimped state (the paper's imported preloaded configuration) is a file of
 the beam state alone (:func:`save_beam_state`), keyed by the braid's input
-vertex and cell indices with :mod:`contour_fenicsx.io.checkpoint`, so it loads
+vertex and cell indices with :mod:`contour_fenicsx.io.checkpoint` (data only, with a format
+version and a checksum), so it loads
 on any number of ranks and onto the braid after a rigid placement
 (:func:`load_beam_state` rotates it).
 """
@@ -25,7 +26,6 @@ on any number of ranks and onto the braid after a rigid placement
 from __future__ import annotations
 
 import dataclasses
-import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,7 +36,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from contour_fenicsx.errors import InputError
-from contour_fenicsx.io.checkpoint import load_checkpoint, save_checkpoint
+from contour_fenicsx.io.checkpoint import load_checkpoint, read_npz, save_checkpoint
 from contour_fenicsx.meshes.braid import _merge_hub_vertices, smoothstep
 from contour_fenicsx.meshes.braid_crimp import crimp_path, crimped_shape
 from contour_fenicsx.solvers import StepperOptions
@@ -162,7 +162,8 @@ def _owned_cells(beam: Any) -> int:
     return int(beam.mesh.topology.index_map(1).size_local)
 
 
-def _quadrature_field(beam: Any, key: str) -> Any:
+def beam_quadrature_field(beam: Any, key: str) -> Any:
+    """The quadrature field of ``beam`` whose array its snapshot names ``key`` (``Lambda_n``, ``kappa_n``, ...)."""
     fields = {"Lambda_n": beam.Lambda_n, "kappa_n": beam.kappa_n, "Gamma_p": beam.Gamma_p, "K_p": beam.K_p}
     if beam.dynamics is not None:
         fields.update({"Lambda_nM": beam.Lambda_nM, "W_n": beam.W_n, "A_n": beam.A_n})
@@ -171,7 +172,7 @@ def _quadrature_field(beam: Any, key: str) -> Any:
 
 
 def _quadrature_rows(beam: Any, key: str, flat: np.ndarray) -> np.ndarray:
-    qf = _quadrature_field(beam, key)
+    qf = beam_quadrature_field(beam, key)
     arr = np.asarray(flat).reshape(-1, qf.size)
     return arr[qf.dofs].reshape(len(qf.cells), -1)
 
@@ -240,7 +241,7 @@ def load_beam_state(path: str | Path, beam: Any, *, rotation: np.ndarray | None 
     cur["Q_nodes"] = Q @ R @ Q.T
     nc = _owned_cells(beam)
     for k in cell_names:
-        qf = _quadrature_field(beam, k)
+        qf = beam_quadrature_field(beam, k)
         rows = np.asarray(cells[k]).reshape(nc, qf.n_points, *qf.shape)
         if k in _TRIADS:
             rows = Q @ rows
@@ -248,7 +249,7 @@ def load_beam_state(path: str | Path, beam: Any, *, rotation: np.ndarray | None 
         flat[qf.dofs[:nc]] = rows.reshape(nc, qf.n_points, qf.size)
     beam.restore(snap)
     for k in cell_names:
-        _quadrature_field(beam, k).function.x.scatter_forward()
+        beam_quadrature_field(beam, k).function.x.scatter_forward()
     return meta
 
 
@@ -266,10 +267,9 @@ def read_crimped_state_meta(path: Path, comm: Any, *, braid: dict, catheter_radi
     """
     if comm.rank == 0:
         try:
-            with np.load(path, allow_pickle=False) as data:
-                meta = json.loads(bytes(data["meta"]).decode())
-        except Exception as exc:  # noqa: BLE001  (any unreadable file is the same input error)
-            meta = {"error": f"crimped state {path} cannot be read ({exc}); crimp again (delete it)"}
+            meta = read_npz(path, what="crimped state", todo="crimp again (delete it)")[0]
+        except InputError as exc:
+            meta = {"error": str(exc)}
     else:
         meta = None
     meta = comm.bcast(meta, root=0)

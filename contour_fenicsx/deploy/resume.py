@@ -9,12 +9,15 @@ The checkpoint folder (``--out DIR/checkpoints``) holds:
   :func:`~contour_fenicsx.deploy.crimp.save_beam_state` and
   :func:`~contour_fenicsx.deploy.crimp.load_beam_state`);
 * **stage checkpoints** of the whole coupled system after each finished stage
-  (beams, wall, contact history, activation flags): one pickle per rank,
-  ``STAGE.rankRofN.pkl``, plus the metadata ``STAGE.json`` written last, so a
-  half-written checkpoint is never taken for a complete one. They resume on
-  the same number of ranks (the partition is rebuilt identically from the
-  same inputs); another count is refused. They are Python pickles: load only
-  checkpoints this program wrote (a run's own ``--out`` folder);
+  (beams, wall, contact history, activation flags): one data-only file
+  ``STAGE.state.npz`` (arrays keyed by original indices, read with
+  ``allow_pickle=False``; :meth:`~contour_fenicsx.deploy.system.DeviceSystem.checkpoint_data`,
+  written by rank 0 through a synced temporary file and a rename) and the
+  metadata ``STAGE.json`` written last, with the format version and the
+  SHA-256 of the state's arrays, so a half-written checkpoint is never taken
+  for a complete one and a damaged or foreign file is refused in one line.
+  They resume on any number of ranks: every rank reads the file and takes its
+  own entries by key;
 * **partial checkpoints** ``STAGE.partial.*`` of the stage under way, written
   every ``checkpoint_every_s`` of wall time and when a run is stopped: the
   whole state, the records and the history, and where in the stage's
@@ -28,11 +31,9 @@ what a resumed run starts from and restores it.
 
 from __future__ import annotations
 
-import io
 import json
 import logging
 import math
-import pickle
 import shutil
 import time
 from collections.abc import Iterable
@@ -46,6 +47,7 @@ from mpi4py import MPI
 from contour_fenicsx.deploy.protocol import DeploymentParameters
 from contour_fenicsx.deploy.system import DeviceSystem
 from contour_fenicsx.errors import InputError, RunStopped
+from contour_fenicsx.io.checkpoint import FORMAT_VERSION, StateArrays, read_npz, write_npz
 from contour_fenicsx.io.results import atomic_write_bytes, atomic_write_json, atomic_write_text
 from contour_fenicsx.log import get_logger
 
@@ -99,9 +101,9 @@ class StageRecord:
 
 
 # ---------------------------------------------------------------------------- stage checkpoints
-def stage_checkpoint_paths(folder: Path, stage: str, comm: Any) -> tuple[Path, Path]:
-    """(this rank's state file, the metadata file) of a stage checkpoint (``stage``: e.g. ``"settle.partial"``)."""
-    return folder / f"{stage}.rank{comm.rank}of{comm.size}.pkl", folder / f"{stage}.json"
+def stage_checkpoint_paths(folder: Path, stage: str) -> tuple[Path, Path]:
+    """(the state file, the metadata file) of a stage checkpoint (``stage``: e.g. ``"settle.partial"``)."""
+    return folder / f"{stage}.state.npz", folder / f"{stage}.json"
 
 
 def save_stage_checkpoint(folder: Path, stage: str, system: Any, *, comm: Any, meta: dict) -> Path:
@@ -112,19 +114,19 @@ def save_stage_checkpoint(folder: Path, stage: str, system: Any, *, comm: Any, m
         stage: The checkpoint's name (a stage, or ``STAGE.partial``).
         system: The :class:`~contour_fenicsx.deploy.system.DeviceSystem`.
         comm: Communicator.
-        meta: JSON-friendly metadata (``ranks`` and ``stage`` are added).
+        meta: JSON-friendly metadata (``ranks``, ``stage``, ``format_version``
+            and the state file's ``state_sha256`` are added).
 
     Returns:
         The metadata file.
     """
     folder.mkdir(parents=True, exist_ok=True)
-    state, meta_path = stage_checkpoint_paths(folder, stage, comm)
-    buf = io.BytesIO()
-    pickle.dump(system.checkpoint_state(), buf, protocol=pickle.HIGHEST_PROTOCOL)
-    atomic_write_bytes(state, buf.getvalue())
-    comm.barrier()
+    state, meta_path = stage_checkpoint_paths(folder, stage)
+    arrays, scalars = system.checkpoint_data()
     if comm.rank == 0:
-        atomic_write_text(meta_path, json.dumps(dict(meta, ranks=comm.size, stage=stage), indent=1))
+        sha = write_npz(state, arrays, {"stage": stage, "ranks": comm.size, "system": scalars})
+        atomic_write_text(meta_path, json.dumps(dict(meta, ranks=comm.size, stage=stage, format_version=FORMAT_VERSION,
+                                                     state_file=state.name, state_sha256=sha), indent=1))
     comm.barrier()
     return meta_path
 
@@ -141,19 +143,27 @@ def read_stage_meta(folder: Path, stage: str) -> dict | None:
 
 
 def load_stage_checkpoint(folder: Path, stage: str, system: Any, *, comm: Any) -> dict:
-    """Restore ``system`` from a stage checkpoint written on the same number of ranks; return its metadata."""
+    """Restore ``system`` from a stage checkpoint written on any number of ranks; return its metadata.
+
+    Every rank reads the state file, checks it against the metadata's
+    checksum and takes its own entries.
+    """
     meta = read_stage_meta(folder, stage)
     if meta is None:
         raise InputError(f"no complete checkpoint of stage {stage!r} in {folder}")
-    if int(meta.get("ranks", -1)) != comm.size:
-        raise InputError(f"the checkpoint of stage {stage!r} in {folder} was written on {meta.get('ranks')} ranks; "
-                         f"resume with mpirun -n {meta.get('ranks')} (this run has {comm.size})")
-    state, _ = stage_checkpoint_paths(folder, stage, comm)
+    state, meta_path = stage_checkpoint_paths(folder, stage)
+    todo = f"delete {folder} to start again"
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise InputError(f"checkpoint {meta_path} has format version {meta.get('format_version')!r}, this program "
+                         f"reads {FORMAT_VERSION} (per-rank files of older versions: benchmarks/carry_run.py "
+                         f"convert); {todo}")
+    smeta, arrays = read_npz(state, todo=todo)
+    if smeta.get("sha256") != meta.get("state_sha256"):
+        raise InputError(f"checkpoint {state} is not the state that {meta_path} was written with; {todo}")
     try:
-        snap = pickle.loads(state.read_bytes())
-        system.restore_checkpoint(snap)
-    except (OSError, pickle.UnpicklingError, ValueError, KeyError, IndexError) as exc:
-        raise InputError(f"checkpoint {state} cannot be used ({exc}); delete {folder} to start again") from exc
+        system.restore_checkpoint_data(StateArrays(arrays, state), smeta["system"])
+    except (KeyError, ValueError, IndexError, TypeError) as exc:
+        raise InputError(f"checkpoint {state} cannot be used ({type(exc).__name__}: {exc}); {todo}") from exc
     return meta
 
 
@@ -163,10 +173,10 @@ def drop_partial_checkpoints(folder: Path, stages: Iterable[str], comm: Any) -> 
     if comm.rank == 0:
         for n in names:
             (folder / f"{n}.partial.json").unlink(missing_ok=True)
-    comm.barrier()
-    for n in names:
-        for f in folder.glob(f"{n}.partial.rank{comm.rank}of*.pkl"):
-            f.unlink(missing_ok=True)
+        for n in names:
+            for f in (*folder.glob(f"{n}.partial.state.npz"), *folder.glob(f".{n}.partial.state.npz.*.tmp"),
+                      *folder.glob(f"{n}.partial.rank*of*.pkl")):
+                f.unlink(missing_ok=True)
     comm.barrier()
 
 

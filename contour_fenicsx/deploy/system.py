@@ -29,9 +29,11 @@ from mpi4py import MPI
 
 from contour_fenicsx.contact import CatheterLumen, ContactContribution, ContactOptions, SurfaceBody, WireBody
 from contour_fenicsx.contact.laws import WIRE_WALL, WIRE_WIRE, ContactLaws
+from contour_fenicsx.deploy import system_state
 from contour_fenicsx.deploy.grip import ReactionRelease
 from contour_fenicsx.deploy.options import coupled_solver_options
 from contour_fenicsx.errors import InputError
+from contour_fenicsx.io.checkpoint import StateArrays
 from contour_fenicsx.solvers import NonlinearSolver, SolveReport, SolverOptions
 from contour_fenicsx.tags import DISTAL_POLE, HUB, PROXIMAL_POLE
 
@@ -286,20 +288,13 @@ class DeviceSystem:
                 "grip": None if self.grip is None else self.grip.snapshot(),
                 "releases": [r.snapshot() for r in self.releases]}
 
-    def checkpoint_state(self) -> dict:
-        """What a checkpoint file keeps: the :meth:`snapshot` and the contact search's own state.
+    def checkpoint_data(self) -> tuple[dict[str, np.ndarray], dict]:
+        """:func:`~contour_fenicsx.deploy.system_state.checkpoint_data` of this system (collective)."""
+        return system_state.checkpoint_data(self)
 
-        With the search state
-        (:meth:`~contour_fenicsx.contact.engine.ContactContribution.search_state`)
-        a run resumed inside a stage takes the steps of the run that wrote it.
-        """
-        return dict(self.snapshot(), search=self.contact.search_state())
-
-    def restore_checkpoint(self, state: dict) -> None:
-        """Return to a :meth:`checkpoint_state` (or a plain :meth:`snapshot`)."""
-        self.restore(state)
-        if state.get("search") is not None:
-            self.contact.set_search_state(state["search"])
+    def restore_checkpoint_data(self, data: StateArrays, scalars: dict) -> None:
+        """:func:`~contour_fenicsx.deploy.system_state.restore_checkpoint_data` into this system (collective)."""
+        system_state.restore_checkpoint_data(self, data, scalars)
 
     def restore(self, snap: dict) -> None:
         """Return to a :meth:`snapshot`."""
