@@ -137,7 +137,7 @@ def test_overrides_and_bad_values_are_refused_with_the_name():
         preset("quick", colour="red")
     with pytest.raises(InputError, match="max_release_time_s"):
         DeploymentParameters(release_time_s=3.0, max_release_time_s=1.0)
-    with pytest.raises(InputError, match="contact_geometric_tangent must be True or False"):
+    with pytest.raises(InputError, match="contact_geometric_tangent must be true or false"):
         DeploymentParameters(contact_geometric_tangent="no")
     for bad in (-0.1, 0.3, float("nan")):  # the hub is let go within the first release period
         with pytest.raises(InputError, match="hub_release_time_s"):

@@ -80,9 +80,6 @@ class Deployment(StagePhysics):
                  checkpoint_every_s: float = 600.0, max_wall_time_s: float | None = None) -> None:
         super().__init__(comm=comm, checkpoint_dir=checkpoint_dir, crimped_state=crimped_state,
                          checkpoint_every_s=checkpoint_every_s, max_wall_time_s=max_wall_time_s)
-        if anatomy is not None and anatomy.neck is None:
-            raise InputError("the deployment needs an anatomy with a neck (neck plane and rim); import the surface "
-                             "with `contour-fenicsx anatomy --neck-point ... --neck-normal ...`")
         self.p = params
         self.anatomy = anatomy
         self.sink = sink
@@ -108,21 +105,12 @@ class Deployment(StagePhysics):
         check_timing(checkpoint_every_s=checkpoint_every_s, max_wall_time_s=max_wall_time_s)
 
     def check_sizes(self) -> None:
-        """Refuse a release height outside the sac; warn when the device is far too large or small for it."""
-        neck = self.anatomy.neck
-        n = np.asarray(neck.normal, float)
-        dome = float((np.asarray(neck.dome_point, float) - np.asarray(neck.center, float)) @ n)
-        room = self.anatomy.axis_room_mm()  # the sac wall ahead of the catheter, on its axis
-        if not np.isfinite(room):
-            raise InputError("the neck axis (the catheter's path, along the neck normal from the neck centre) does not "
-                             "reach the sac wall: check the neck plane and normal of this anatomy")
-        depth = min(dome, room)
-        h = self.p.release_height_mm
-        if not (0.0 <= h < depth - 0.5):
-            raise InputError(f"release height {h:g} mm is outside the sac: it must lie between the neck plane (0) and "
-                             f"0.5 mm short of the sac wall ahead of the catheter ({depth - 0.5:.2f} mm along the neck "
-                             f"normal; the wall is {room:.2f} mm ahead on the axis, the dome {dome:.2f} mm high); "
-                             f"change --release-height")
+        """Refuse parameters that contradict the anatomy; warn when the device is far too large or small for it.
+
+        The refusals: :meth:`~contour_fenicsx.deploy.protocol.DeploymentParameters.check_against` (release
+        height, catheter and parent vessel, crossing resolution).
+        """
+        self.p.check_against(self.anatomy, self.braid_params)
         vol = self.anatomy.summary().get("sac_volume_mm3") or 0.0
         d_eq = (6.0 * vol / math.pi) ** (1.0 / 3.0) if vol > 0 else float("nan")
         D = self.braid_params.device_diameter_mm

@@ -1,25 +1,208 @@
-"""Parameters of the staged release and the resolution presets.
+"""Parameters of the staged release, the resolution presets and the checks of both.
 
 All lengths in mm, times in pseudo-seconds of the viscous-regularized
 release (see docs/deploy.md: with 30 um Nitinol wires inertia is negligible,
 so the device damping sets the time scale; stage durations are long enough
 for the release to stay quasi-static and the final settling runs until the
 kinetic energy and the residual fall below the thresholds).
+
+Every field has its admissible range with its unit (:data:`FIELD_RANGES`),
+checked when the parameters are made; :meth:`DeploymentParameters.check_against`
+checks the combinations that need the anatomy or the braid (release height,
+catheter and parent vessel, element length and crossings) before any solve.
 """
 
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import asdict, dataclass, replace
+import numbers
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
 
+import numpy as np
+
+from contour_fenicsx import tags
 from contour_fenicsx.contact.laws import FRICTION_CASES
 from contour_fenicsx.errors import InputError
+from contour_fenicsx.geometry import ray_crossings
+from contour_fenicsx.meshes.braid_params import BraidParameters
+from contour_fenicsx.meshes.braid_wires import crossing_intervals
 from contour_fenicsx.solvers.nonlinear import MUMPS_ORDERINGS
 
 #: Inner radius of a 0.021" microcatheter (0.53 mm lumen).
 CATHETER_0021_RADIUS_MM = 0.2667
 #: Inner radius of a 0.027" microcatheter (0.69 mm lumen).
 CATHETER_0027_RADIUS_MM = 0.3429
+#: The names of the resolution presets (:data:`PRESETS`).
+PRESET_NAMES = ("quick", "standard", "full")
+#: SNES line searches of the coupled Newton solve.
+LINE_SEARCHES = ("basic", "bt", "l2", "cp")
+#: Wires per layer of the paper's device, whose crossing spacing sets the coarsest mesh accepted.
+PAPER_WIRES_PER_LAYER = 72
+#: Longest element accepted, in units of the longest crossing interval along a wire of the paper's braid.
+COARSEST_ELEMENT_CROSSING_INTERVALS = 2.0
+
+
+@dataclass(frozen=True)
+class FieldRange:
+    """The admissible values of one parameter: a number with its unit and bounds, an integer, a switch or a name.
+
+    Attributes:
+        kind: ``"number"``, ``"integer"``, ``"switch"`` or ``"name"``.
+        quantity: What the value is ("a length", "a time", ...), for the messages.
+        unit: The unit (``""``: none).
+        lo, hi: Bounds (infinite: none).
+        lo_open, hi_open: Whether the bound itself is excluded.
+        choices: The names a ``"name"`` takes.
+        optional: ``None`` is accepted too.
+    """
+
+    kind: str
+    quantity: str = "a number"
+    unit: str = ""
+    lo: float = -math.inf
+    hi: float = math.inf
+    lo_open: bool = False
+    hi_open: bool = False
+    choices: tuple[str, ...] = ()
+    optional: bool = False
+
+    def describe(self) -> str:
+        """The range in words with its unit, e.g. ``a length > 0 mm``."""
+        u = f" {self.unit}" if self.unit else ""
+        if self.kind == "switch":
+            text = "true or false"
+        elif self.kind == "name":
+            text = f"one of {', '.join(self.choices)}"
+        elif math.isfinite(self.lo) and math.isfinite(self.hi):
+            text = (f"{self.quantity} in {'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}"
+                    f"{')' if self.hi_open else ']'}{u}")
+        elif math.isfinite(self.lo):
+            text = f"{self.quantity} {'>' if self.lo_open else '>='} {self.lo:g}{u}"
+        elif math.isfinite(self.hi):
+            text = f"{self.quantity} {'<' if self.hi_open else '<='} {self.hi:g}{u}"
+        else:
+            text = f"{self.quantity} in {self.unit}" if self.unit else self.quantity
+        return f"none or {text}" if self.optional else text
+
+    def problem(self, value: Any) -> str | None:
+        """What is wrong with ``value`` (``None``: nothing)."""
+        if value is None:
+            return None if self.optional else "none is not accepted"
+        if self.kind == "switch":
+            return None if isinstance(value, (bool, np.bool_)) else f"{value!r} is not true or false"
+        if self.kind == "name":
+            return None if isinstance(value, str) and value in self.choices else f"{value!r} is not {self.quantity}"
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+            return f"{value!r} is not {'an integer' if self.kind == 'integer' else 'a number'}"
+        if self.kind == "integer" and not isinstance(value, numbers.Integral):
+            return f"{value!r} is not an integer"
+        v = float(value)
+        u = f" {self.unit}" if self.unit else ""
+        if not math.isfinite(v):
+            return f"{value!r} is not finite"
+        if v < self.lo or (self.lo_open and v == self.lo):
+            return (f"{value:g}{u} is not positive" if self.lo == 0 and self.lo_open
+                    else f"{value:g}{u} is negative" if self.lo == 0 else f"{value:g}{u} is too small")
+        if v > self.hi or (self.hi_open and v == self.hi):
+            return f"{value:g}{u} is too large"
+        return None
+
+
+def _length() -> FieldRange:
+    return FieldRange("number", "a length", "mm", lo=0.0, lo_open=True)
+
+
+def _time(*, zero: bool = False) -> FieldRange:
+    return FieldRange("number", "a time", "s", lo=0.0, lo_open=not zero)
+
+
+def _number(quantity: str, unit: str = "", *, zero: bool = False) -> FieldRange:
+    return FieldRange("number", quantity, unit, lo=0.0, lo_open=not zero)
+
+
+def _integer(lo: int, hi: float = math.inf) -> FieldRange:
+    return FieldRange("integer", "an integer", lo=lo, hi=hi)
+
+
+def _switch() -> FieldRange:
+    return FieldRange("switch")
+
+
+def _name(quantity: str, choices: Any) -> FieldRange:
+    return FieldRange("name", quantity, choices=tuple(choices))
+
+
+#: The range of every field of :class:`DeploymentParameters`, with its unit.
+FIELD_RANGES: dict[str, FieldRange] = {
+    "preset": _name("a preset", PRESET_NAMES),
+    "wires_per_layer": _integer(4, 200),
+    "max_element_length_mm": _length(),
+    "proximal_zone_half_angle_deg": FieldRange("number", "an angle", "deg", lo=0.0, hi=60.0, lo_open=True),
+    "catheter_radius_mm": _length(),
+    "catheter_wall_mm": _length(),
+    "release_height_mm": FieldRange("number", "a height", "mm"),
+    "hub_final_offset_mm": FieldRange("number", "an offset", "mm"),
+    "friction": _name("a friction case", FRICTION_CASES),
+    "early_mu": _number("a friction coefficient", zero=True),
+    "wall_edge_length_mm": FieldRange("number", "a length", "mm", lo=0.05, hi=2.0, optional=True),
+    "rayleigh_alpha_per_s": _number("a damping rate", "1/s"),
+    "rayleigh_beta_s": _time(zero=True),
+    "d1_damping_factor": _number("a factor"),
+    "contact_smoothing_wire_radii": _number("a width", "wire radii", zero=True),
+    "wire_wire_penalty_scale": _number("a factor"),
+    "catheter_penalty_scale": _number("a factor"),
+    "wall_penalty_scale": _number("a factor"),
+    "max_penetration_wire_radii": FieldRange("number", "a depth", "wire radii", lo=0.0, hi=2.0, lo_open=True),
+    "axial_step_mm": _length(),
+    "crimp_time_s": _time(),
+    "crimp_settle_time_s": _time(),
+    "settle_time_s": _time(),
+    "approach_time_s": _time(),
+    "blooming_time_s": _time(),
+    "release_time_s": _time(),
+    "hold_time_s": _time(zero=True),
+    "max_release_time_s": _time(),
+    "release_max_step_fraction": FieldRange("number", "a fraction", lo=0.0, hi=1.0, lo_open=True),
+    "hub_release_time_s": _time(zero=True),
+    "kinetic_energy_tol_mJ": _number("an energy", "mJ"),
+    "equilibrium_residual_tol_N": _number("a residual", "N"),
+    "newton_rtol": FieldRange("number", "a relative tolerance", lo=0.0, hi=1.0, lo_open=True, hi_open=True),
+    "newton_atol_N": _number("a residual", "N"),
+    "newton_extra_iterations": _integer(0),
+    "dt_min_s": _time(),
+    "newton_line_search": _name("a line search", LINE_SEARCHES),
+    "blooming_predictor": _switch(),
+    "approach_predictor": _switch(),
+    "settle_predictor": _switch(),
+    "crimp_predictor": _switch(),
+    "pole_contact_ramp_mm": _length(),
+    "contact_geometric_tangent": _switch(),
+    "wall_tangent_per_step": _switch(),
+    "freeze_idle_wall": _switch(),
+    "max_translation_update_wire_radii": _number("a distance", "wire radii", zero=True),
+    "free_translation_update_wire_radii": _number("a distance", "wire radii", zero=True),
+    "newton_stagnation_atol_N": _number("a residual", "N", zero=True),
+    "forced_step_residual_N": _number("a residual", "N", zero=True),
+    "forced_step_below_s": _time(),
+    "grip_stiffness_N_per_mm": _number("a stiffness", "N/mm"),
+    "grip_ramp_mm": _length(),
+    "contact_tangent_chunk": _integer(1),
+    "mumps_ordering": _name("a MUMPS ordering", MUMPS_ORDERINGS),
+    "output_every": _integer(1),
+}
+
+
+def field_problem(name: str, value: Any) -> str | None:
+    """What is wrong with ``value`` for the field ``name``, with the range and its unit (``None``: nothing).
+
+    The text reads ``<what is wrong>, expected <the range>``, e.g. ``-1 mm is
+    not positive, expected a length > 0 mm``.
+    """
+    r = FIELD_RANGES[name]
+    problem = r.problem(value)
+    return None if problem is None else f"{problem}, expected {r.describe()}"
 
 
 @dataclass(frozen=True)
@@ -30,61 +213,71 @@ class DeploymentParameters:
     otherwise. Why each default is what it is: docs/deploy.md ("Parameters").
 
     Attributes:
-        preset: Name of the preset these values came from (for the record).
-        wires_per_layer: Wires in each of the two braid layers (paper: 72).
-        max_element_length_mm: Longest braid element (the resolution).
-        proximal_zone_half_angle_deg: Half-angle of the proximal pole zone, where wire-wire contact is off.
-        catheter_radius_mm: Inner radius of the microcatheter lumen.
-        catheter_wall_mm: Catheter wall thickness (its tip is rounded with half of it).
-        release_height_mm: Catheter tip height above the neck plane, along the neck normal, when the blooming starts.
-        hub_final_offset_mm: Hub position at the end of the blooming, along the neck normal (negative: vessel side).
+        preset: Name of the preset these values came from (for the record) [{quick standard full}].
+        wires_per_layer: Wires in each of the two braid layers (paper: 72) [integer in [4, 200], odd or even].
+        max_element_length_mm: Longest braid element between crossings (the resolution) [> 0 mm; the elements
+            it gives at most 0.51 mm, see :meth:`check_mesh`].
+        proximal_zone_half_angle_deg: Half-angle of the proximal pole zone, where wire-wire contact is off
+            [(0, 60] deg].
+        catheter_radius_mm: Inner radius of the microcatheter lumen [> 0 mm; with the wall, narrower than the
+            parent vessel].
+        catheter_wall_mm: Catheter wall thickness (its tip is rounded with half of it) [> 0 mm].
+        release_height_mm: Catheter tip height above the neck plane, along the neck normal, when the blooming starts
+            [mm; from 0 to 0.5 mm short of the sac wall ahead, checked against the anatomy].
+        hub_final_offset_mm: Hub position at the end of the blooming, along the neck normal (negative: vessel side)
+            [mm, either sign].
         friction: The paper's friction case of the pole release (``p0 p1 p1d1 p3d1 p5d1 r``).
-        early_mu: Friction coefficient of every pair in the crimp, approach and blooming.
-        wall_edge_length_mm: Wall mesh edge length of a bundled case (``None``: the case's own mesh).
-        rayleigh_alpha_per_s: Device mass-proportional damping, 1/s (the viscous regularization of the release).
-        rayleigh_beta_s: Device stiffness-proportional damping, s.
-        d1_damping_factor: Factor on ``rayleigh_alpha_per_s`` in the ``d1`` friction cases ("added damping").
-        contact_smoothing_wire_radii: Width of the C1 penalty onset, in wire radii.
-        wire_wire_penalty_scale: Factor on the default wire-wire penalty (docs/contact.md).
-        catheter_penalty_scale: Factor on the default wire-catheter penalty.
-        wall_penalty_scale: Factor on the default wire-wall penalty.
-        max_penetration_wire_radii: Converged steps that penetrate deeper, in wire radii, are cut.
-        axial_step_mm: Largest catheter tip or hub travel per step in the approach and the blooming.
-        crimp_time_s: Duration of the drive onto the crimped shape (stage 0, part one).
-        crimp_settle_time_s: Settling against the catheter after the drive (stage 0, part two).
-        settle_time_s: Duration of the settling in the anatomy (stage 1).
-        approach_time_s: Duration of the approach (stage 2).
-        blooming_time_s: Duration of the sheath retraction with the pusher's path (stage 3).
-        release_time_s: One settling period of the pole release (stage 4).
-        hold_time_s: Hold of the hub at its final position after the blooming (0: release at once).
-        max_release_time_s: Longest pole release before the run counts as not in equilibrium.
-        release_max_step_fraction: Largest step of the release, as a fraction of ``release_time_s``.
-        hub_release_time_s: Time over which the hub's reaction fades out at the pole release (0: at once).
-        kinetic_energy_tol_mJ: Equilibrium threshold on the kinetic energy, mJ.
-        equilibrium_residual_tol_N: Equilibrium threshold on the 2-norm of the final static residual.
-        newton_rtol: Relative Newton tolerance (on the step's first residual).
-        newton_atol_N: Absolute Newton tolerance on the residual 2-norm (N and N mm over all dofs).
-        newton_extra_iterations: Newton iterations allowed beyond 12 while the residual still falls (0: off).
-        dt_min_s: Smallest step before a stage gives up.
+        early_mu: Friction coefficient of every pair in the crimp, approach and blooming [>= 0].
+        wall_edge_length_mm: Wall mesh edge length of a bundled case (``None``: the case's own mesh)
+            [None or [0.05, 2] mm].
+        rayleigh_alpha_per_s: Device mass-proportional damping, 1/s (the viscous regularization of the release)
+            [> 0 1/s].
+        rayleigh_beta_s: Device stiffness-proportional damping, s [>= 0 s].
+        d1_damping_factor: Factor on ``rayleigh_alpha_per_s`` in the ``d1`` friction cases ("added damping") [> 0].
+        contact_smoothing_wire_radii: Width of the C1 penalty onset, in wire radii [>= 0 wire radii].
+        wire_wire_penalty_scale: Factor on the default wire-wire penalty (docs/contact.md) [> 0].
+        catheter_penalty_scale: Factor on the default wire-catheter penalty [> 0].
+        wall_penalty_scale: Factor on the default wire-wall penalty [> 0].
+        max_penetration_wire_radii: Converged steps that penetrate deeper, in wire radii, are cut [(0, 2] wire radii].
+        axial_step_mm: Largest catheter tip or hub travel per step in the approach and the blooming [> 0 mm].
+        crimp_time_s: Duration of the drive onto the crimped shape (stage 0, part one) [> 0 s].
+        crimp_settle_time_s: Settling against the catheter after the drive (stage 0, part two) [> 0 s].
+        settle_time_s: Duration of the settling in the anatomy (stage 1) [> 0 s].
+        approach_time_s: Duration of the approach (stage 2) [> 0 s].
+        blooming_time_s: Duration of the sheath retraction with the pusher's path (stage 3) [> 0 s].
+        release_time_s: One settling period of the pole release (stage 4) [> 0 s].
+        hold_time_s: Hold of the hub at its final position after the blooming (0: release at once) [>= 0 s].
+        max_release_time_s: Longest pole release before the run counts as not in equilibrium [> 0 s].
+        release_max_step_fraction: Largest step of the release, as a fraction of ``release_time_s`` [(0, 1]].
+        hub_release_time_s: Time over which the hub's reaction fades out at the pole release (0: at once) [>= 0 s].
+        kinetic_energy_tol_mJ: Equilibrium threshold on the kinetic energy, mJ [> 0 mJ].
+        equilibrium_residual_tol_N: Equilibrium threshold on the 2-norm of the final static residual [> 0 N].
+        newton_rtol: Relative Newton tolerance (on the step's first residual) [(0, 1)].
+        newton_atol_N: Absolute Newton tolerance on the residual 2-norm (N and N mm over all dofs) [> 0 N].
+        newton_extra_iterations: Newton iterations allowed beyond 12 while the residual still falls (0: off)
+            [integer >= 0].
+        dt_min_s: Smallest step before a stage gives up [> 0 s].
         newton_line_search: SNES line search of the coupled Newton solve (``basic bt l2 cp``).
         blooming_predictor: Start the blooming's Newton solves from the last increment scaled to the step.
         approach_predictor: Start the approach's Newton solves from the rigid translation by the hub's increment.
         settle_predictor: Start the settling's Newton solves from the last increment scaled to the step.
         crimp_predictor: Start the crimp settling's Newton solves from the last increment scaled to the step.
-        pole_contact_ramp_mm: Length over which wire-wire contact fades in next to the pole zones.
+        pole_contact_ramp_mm: Length over which wire-wire contact fades in next to the pole zones [> 0 mm].
         contact_geometric_tangent: Keep the gap-curvature term in the contact tangent (False: Gauss-Newton).
         wall_tangent_per_step: Reuse the wall's Jacobian rows of a step's first Newton iteration (modified Newton).
         freeze_idle_wall: Hold the wall out of the Newton solves while it is at rest and untouched.
-        max_translation_update_wire_radii: Cap on a vertex's translation per Newton iteration, wire radii (0: none).
-        free_translation_update_wire_radii: The same cap for vertices with no contact partner, wire radii.
-        newton_stagnation_atol_N: A Newton solve stagnating below this residual counts as converged (0: off).
-        forced_step_residual_N: Largest residual of a forced (accepted unconverged) step (0: none forced).
-        forced_step_below_s: Only steps shorter than this may be forced.
-        grip_stiffness_N_per_mm: Stiffness of the catheter's grip on each crimped vertex, N/mm.
-        grip_ramp_mm: Length before the catheter tip over which the grip fades out.
-        contact_tangent_chunk: Contact slaves per chunk of tangent evaluation.
-        mumps_ordering: MUMPS's fill-reducing ordering of the coupled Jacobian.
-        output_every: Write the VTX series every this many accepted steps (and at the end of each stage).
+        max_translation_update_wire_radii: Cap on a vertex's translation per Newton iteration, wire radii (0: none)
+            [>= 0 wire radii].
+        free_translation_update_wire_radii: The same cap for vertices with no contact partner, wire radii
+            [>= 0 wire radii].
+        newton_stagnation_atol_N: A Newton solve stagnating below this residual counts as converged (0: off) [>= 0 N].
+        forced_step_residual_N: Largest residual of a forced (accepted unconverged) step (0: none forced) [>= 0 N].
+        forced_step_below_s: Only steps shorter than this may be forced [> 0 s].
+        grip_stiffness_N_per_mm: Stiffness of the catheter's grip on each crimped vertex, N/mm [> 0 N/mm].
+        grip_ramp_mm: Length before the catheter tip over which the grip fades out [> 0 mm].
+        contact_tangent_chunk: Contact slaves per chunk of tangent evaluation [integer >= 1].
+        mumps_ordering: MUMPS's fill-reducing ordering of the coupled Jacobian [{amd amf scotch pord metis qamd auto}].
+        output_every: Write the VTX series every this many accepted steps (and at the end of each stage) [integer >= 1].
     """
 
     preset: str = "quick"
@@ -144,65 +337,89 @@ class DeploymentParameters:
     output_every: int = 10
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.wires_per_layer, int) and 4 <= self.wires_per_layer <= 200):
-            raise InputError(f"wires_per_layer must be an integer in [4, 200], got {self.wires_per_layer!r}")
-        if self.friction not in FRICTION_CASES:
-            raise InputError(f"friction must be one of {', '.join(FRICTION_CASES)}, got {self.friction!r}")
-        if not (self.hold_time_s >= 0.0):
-            raise InputError(f"hold_time_s must be >= 0, got {self.hold_time_s!r}")
-        if not (math.isfinite(self.hub_release_time_s) and 0.0 <= self.hub_release_time_s <= self.release_time_s):
-            raise InputError("hub_release_time_s must lie in [0, release_time_s] (0: release the hub at once), got "
-                             f"{self.hub_release_time_s!r}")
-        if not (0.0 < self.release_max_step_fraction <= 1.0):
-            raise InputError("release_max_step_fraction must lie in (0, 1], got "
-                             f"{self.release_max_step_fraction!r}")
-        positive = ("max_element_length_mm", "proximal_zone_half_angle_deg", "catheter_radius_mm", "catheter_wall_mm",
-                    "rayleigh_alpha_per_s", "d1_damping_factor", "wire_wire_penalty_scale", "catheter_penalty_scale", "wall_penalty_scale",
-                    "max_penetration_wire_radii", "axial_step_mm", "crimp_time_s", "crimp_settle_time_s",
-                    "settle_time_s", "approach_time_s", "blooming_time_s", "release_time_s", "max_release_time_s",
-                    "kinetic_energy_tol_mJ", "equilibrium_residual_tol_N", "newton_rtol", "newton_atol_N", "dt_min_s", "grip_stiffness_N_per_mm",
-                    "grip_ramp_mm", "pole_contact_ramp_mm", "forced_step_below_s")
-        if not (math.isfinite(self.free_translation_update_wire_radii) and self.free_translation_update_wire_radii >= 0):
-            raise InputError("free_translation_update_wire_radii must be >= 0, got "
-                             f"{self.free_translation_update_wire_radii!r}")
-        if not (math.isfinite(self.max_translation_update_wire_radii) and self.max_translation_update_wire_radii >= 0):
-            raise InputError("max_translation_update_wire_radii must be >= 0 (0: no cap), got "
-                             f"{self.max_translation_update_wire_radii!r}")
-        if not (math.isfinite(self.forced_step_residual_N) and self.forced_step_residual_N >= 0):
-            raise InputError(f"forced_step_residual_N must be >= 0 (0: off), got {self.forced_step_residual_N!r}")
-        if not (math.isfinite(self.newton_stagnation_atol_N) and self.newton_stagnation_atol_N >= 0):
-            raise InputError(f"newton_stagnation_atol_N must be >= 0, got {self.newton_stagnation_atol_N!r}")
-        for n in positive:
-            v = getattr(self, n)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise InputError(f"DeploymentParameters.{n} must be a positive number, got {v!r}")
-        for n in ("rayleigh_beta_s", "early_mu", "contact_smoothing_wire_radii"):
-            v = getattr(self, n)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise InputError(f"DeploymentParameters.{n} must be a number >= 0, got {v!r}")
-        for n in ("release_height_mm", "hub_final_offset_mm"):
-            v = getattr(self, n)
-            if not (isinstance(v, (int, float)) and math.isfinite(v)):
-                raise InputError(f"DeploymentParameters.{n} must be a finite number, got {v!r}")
+        self.validate()
+
+    def validate(self) -> None:
+        """Refuse a field outside its range (:data:`FIELD_RANGES`) or a contradictory pair of fields.
+
+        Raises:
+            InputError: One line naming the field, its range with the unit and the value.
+        """
+        for f in fields(self):
+            value = getattr(self, f.name)
+            problem = FIELD_RANGES[f.name].problem(value)
+            if problem is not None:
+                raise InputError(f"{f.name} must be {FIELD_RANGES[f.name].describe()}, got {value!r} ({problem})")
+        if self.hub_release_time_s > self.release_time_s:
+            raise InputError(f"hub_release_time_s must lie in [0, release_time_s] = [0, {self.release_time_s:g}] s "
+                             f"(0: release the hub at once), got {self.hub_release_time_s!r}; lower it or raise "
+                             "release_time_s")
         if self.max_release_time_s < self.release_time_s:
-            raise InputError("max_release_time_s must be at least release_time_s")
-        if self.wall_edge_length_mm is not None and not (0.05 <= self.wall_edge_length_mm <= 2.0):
-            raise InputError(f"wall_edge_length_mm must lie in [0.05, 2] mm, got {self.wall_edge_length_mm}")
-        if not (isinstance(self.contact_tangent_chunk, int) and not isinstance(self.contact_tangent_chunk, bool)
-                and self.contact_tangent_chunk >= 1):
-            raise InputError(f"contact_tangent_chunk must be an integer >= 1, got {self.contact_tangent_chunk!r}")
-        if self.mumps_ordering not in MUMPS_ORDERINGS:
-            raise InputError(f"mumps_ordering must be one of {', '.join(MUMPS_ORDERINGS)}, got {self.mumps_ordering!r}")
-        if self.newton_line_search not in ("basic", "bt", "l2", "cp"):
-            raise InputError(f"newton_line_search must be basic, bt, l2 or cp, got {self.newton_line_search!r}")
-        if not (isinstance(self.newton_extra_iterations, int) and self.newton_extra_iterations >= 0):
-            raise InputError(f"newton_extra_iterations must be an integer >= 0, got {self.newton_extra_iterations!r}")
-        for n in ("blooming_predictor", "approach_predictor", "settle_predictor", "crimp_predictor",
-                  "contact_geometric_tangent", "wall_tangent_per_step", "freeze_idle_wall"):
-            if not isinstance(getattr(self, n), bool):
-                raise InputError(f"DeploymentParameters.{n} must be True or False, got {getattr(self, n)!r}")
-        if not (isinstance(self.output_every, int) and self.output_every >= 1):
-            raise InputError("output_every must be an integer >= 1")
+            raise InputError(f"max_release_time_s ({self.max_release_time_s:g} s) must be at least release_time_s "
+                             f"({self.release_time_s:g} s); raise max_release_time_s or lower release_time_s")
+
+    def braid_parameters(self) -> BraidParameters:
+        """The undeployed braid these parameters build (wires, resolution, proximal zone)."""
+        return BraidParameters(wires_per_layer=self.wires_per_layer, max_element_length_mm=self.max_element_length_mm,
+                               proximal_zone_half_angle_deg=self.proximal_zone_half_angle_deg)
+
+    def check_mesh(self, braid: BraidParameters | None = None) -> None:
+        """Refuse a braid mesh too coarse for the crossing resolution (:func:`coarsest_element_mm`).
+
+        Args:
+            braid: The braid of these parameters (``None``: :meth:`braid_parameters`).
+        """
+        braid = self.braid_parameters() if braid is None else braid
+        h, bound = longest_element_mm(braid), coarsest_element_mm(braid.proximal_zone_half_angle_deg)
+        if h > bound:
+            ref = bound / COARSEST_ELEMENT_CROSSING_INTERVALS
+            raise InputError(f"max_element_length_mm={self.max_element_length_mm:g} is too coarse for 2 x "
+                             f"{braid.wires_per_layer} wires: elements up to {h:.2f} mm between crossings, more than "
+                             f"{COARSEST_ELEMENT_CROSSING_INTERVALS:g} x the longest crossing interval of the paper's "
+                             f"2 x {PAPER_WIRES_PER_LAYER} braid ({ref:.3f} mm); lower max_element_length_mm to at "
+                             f"most {bound:.2f} mm")
+
+    def check_against(self, anatomy: Any, braid: BraidParameters | None = None) -> None:
+        """Refuse parameters that contradict the anatomy or the braid they build; before any solve.
+
+        The anatomy must have a neck; the release height must lie between the neck plane and 0.5 mm short
+        of the sac wall ahead of the catheter (the nearer of the dome height
+        and the wall on the neck axis); the catheter's outer diameter must be
+        smaller than the parent vessel's near the neck
+        (:func:`parent_vessel_diameter_mm`); the mesh must resolve the
+        crossings (:meth:`check_mesh`).
+
+        Args:
+            anatomy: The anatomy (:class:`~contour_fenicsx.anatomy.Anatomy`, with a neck).
+            braid: The braid of these parameters (``None``: :meth:`braid_parameters`).
+
+        Raises:
+            InputError: One line naming the contradiction and what to change.
+        """
+        neck = anatomy.neck
+        if neck is None:
+            raise InputError("the deployment needs an anatomy with a neck (neck plane and rim); import the surface "
+                             "with `contour-fenicsx anatomy --neck-point ... --neck-normal ...`")
+        n = np.asarray(neck.normal, float)
+        dome = float((np.asarray(neck.dome_point, float) - np.asarray(neck.center, float)) @ n)
+        room = anatomy.axis_room_mm()  # the sac wall ahead of the catheter, on its axis
+        if not np.isfinite(room):
+            raise InputError("the neck axis (the catheter's path, along the neck normal from the neck centre) does not "
+                             "reach the sac wall: check the neck plane and normal of this anatomy")
+        depth = min(dome, room)
+        h = self.release_height_mm
+        if not (0.0 <= h < depth - 0.5):
+            raise InputError(f"release height {h:g} mm is outside the sac: it must lie between the neck plane (0) and "
+                             f"0.5 mm short of the sac wall ahead of the catheter ({depth - 0.5:.2f} mm along the neck "
+                             f"normal; the wall is {room:.2f} mm ahead on the axis, the dome {dome:.2f} mm high); "
+                             f"change --release-height")
+        outer = 2.0 * (self.catheter_radius_mm + self.catheter_wall_mm)
+        vessel = parent_vessel_diameter_mm(anatomy)
+        if math.isfinite(vessel) and outer >= vessel:
+            raise InputError(f"the catheter is wider than the parent vessel: outer diameter 2 x ({self.catheter_radius_mm:g}"
+                             f" + {self.catheter_wall_mm:g}) = {outer:.2f} mm, the vessel {vessel:.2f} mm across near "
+                             "the neck; use a narrower catheter: lower catheter_radius_mm or catheter_wall_mm")
+        self.check_mesh(braid)
 
     def as_dict(self) -> dict:
         """JSON-friendly values."""
@@ -233,3 +450,73 @@ def preset(name: str, **overrides) -> DeploymentParameters:
     if unknown:
         raise InputError(f"unknown deployment parameters: {', '.join(sorted(unknown))}")
     return replace(PRESETS[name], **kw)
+
+
+def longest_element_mm(braid: BraidParameters) -> float:
+    """The longest element between crossings of ``braid``'s mesh (mm): its crossing intervals split by its max length.
+
+    The braid's crossing placement puts a node on every crossing and splits an
+    interval longer than ``max_element_length_mm`` into equal parts
+    (``meshes/braid_wires.py``), so an element is never longer than its
+    crossing interval.
+    """
+    h, m = float(braid.max_element_length_mm), int(braid.elements_per_crossing)
+    longest = 0.0
+    for layer in range(braid.layers):
+        ds = crossing_intervals(braid, layer)["ds"]
+        parts = np.maximum(m, np.ceil(ds / h))
+        longest = max(longest, float(np.max(ds / parts)))
+    return longest
+
+
+@functools.lru_cache(maxsize=8)
+def coarsest_element_mm(proximal_zone_half_angle_deg: float) -> float:
+    """The longest element a deployment accepts (mm).
+
+    :data:`COARSEST_ELEMENT_CROSSING_INTERVALS` times the longest crossing
+    interval along a wire of the paper's 2 x 72 braid of the same shape
+    (0.256 mm for the 7 mm device: 0.51 mm). There every crossing is a node;
+    a reduced braid (fewer wires, longer crossing intervals: 2.3 mm with 8 per
+    layer) is resolved by ``max_element_length_mm`` instead, and the bound
+    keeps its wires at least half as finely resolved as the real braid's
+    crossings resolve its own.
+    """
+    ref = BraidParameters(wires_per_layer=PAPER_WIRES_PER_LAYER,
+                          proximal_zone_half_angle_deg=proximal_zone_half_angle_deg)
+    ds = max(float(np.max(crossing_intervals(ref, layer)["ds"])) for layer in range(ref.layers))
+    return COARSEST_ELEMENT_CROSSING_INTERVALS * ds
+
+
+def parent_vessel_diameter_mm(anatomy: Any, *, max_rays: int = 256) -> float:
+    """The parent vessel's diameter near the neck (mm); ``nan`` without parent-vessel vertices near the neck.
+
+    The median, over the parent-vessel vertices (rim excluded) within one neck
+    diameter of the neck centre, of the distance from the vertex along its
+    inward normal to the first wall crossing (the vessel's shape diameter:
+    the diameter of a straight tube). At most ``max_rays`` vertices, evenly
+    picked by index.
+    """
+    p, t, neck = np.asarray(anatomy.points, float), np.asarray(anatomy.triangles), anatomy.neck
+    if neck is None:
+        return float("nan")
+    normals = np.cross(p[t[:, 1]] - p[t[:, 0]], p[t[:, 2]] - p[t[:, 0]])  # outward, area-weighted
+    vn = np.zeros_like(p)
+    for k in range(3):
+        np.add.at(vn, t[:, k], normals)
+    length = np.linalg.norm(vn, axis=1)
+    vessel = np.setdiff1d(np.unique(t[anatomy.cell_tags == tags.PARENT_VESSEL]),
+                          np.unique(t[anatomy.cell_tags == tags.SAC]))
+    rim = p[neck.rim_vertices]
+    reach = float(np.sum(np.linalg.norm(np.roll(rim, -1, axis=0) - rim, axis=1))) / math.pi  # the neck diameter
+    near = vessel[(np.linalg.norm(p[vessel] - np.asarray(neck.center, float), axis=1) <= reach) & (length[vessel] > 0)]
+    if len(near) == 0:
+        return float("nan")
+    near = near[np.linspace(0, len(near) - 1, min(len(near), max_rays)).astype(np.int64)]
+    widths = []
+    for v in near:
+        inward = -vn[v] / length[v]
+        hits = ray_crossings(p, t, p[v] + 1e-6 * inward, inward)
+        hits = hits[hits > 1e-4]  # (not the vertex's own triangles)
+        if len(hits):
+            widths.append(float(hits[0]))
+    return float(np.median(widths)) if widths else float("nan")
