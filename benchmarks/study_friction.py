@@ -14,8 +14,9 @@ device, and the differences between cases come from the final seating alone.
 finished blooming and the cases that have finished, and resumes the others from their checkpoints, so a
 study can go in sittings. The JSON file holds, per case, the neck metrics (eqs. 16-18), the hub's final
 position, contact area, penetration, equilibrium and the release's steps, Newton iterations and wall time;
-a case whose run failed is recorded with its exit status and the end of its log, not left out. Runs under
-``mpiexec -n N`` too. A measurement, not a test.
+a case whose run failed is recorded with its exit status and the end of its log, not left out. ``--plot FILE``
+(default: the JSON file's name with ``.png``) overlays the cases' histories (contact area and pole displacement
+over time, the stages shaded) in one figure. Runs under ``mpiexec -n N`` too. A measurement, not a test.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from _studies import deploy, log_tail, run_metrics  # benchmarks/_studies.py
 from mpi4py import MPI
 
 from contour_fenicsx.contact.laws import FRICTION_CASES
+from contour_fenicsx.io.pictures import overlay_histories_png
 
 #: Metrics of each case that the study table shows (all of metrics.json is kept too).
 KEYS = ("eta_cov", "g_max_mm", "A_neck_eq_mm2", "A_contact_eq_mm2", "A_contact_final_mm2", "u_tip_final_mm",
@@ -63,6 +65,8 @@ def main() -> None:
     ap.add_argument("--cases", nargs="+", default=list(FRICTION_CASES), choices=list(FRICTION_CASES))
     ap.add_argument("--work", type=Path, required=True, help="folder of the runs (kept; the study resumes from it)")
     ap.add_argument("--out", type=Path, required=True, help="JSON file of the study")
+    ap.add_argument("--plot", type=Path, default=None,
+                    help="PNG of the cases' histories overlaid (default: --out with .png)")
     args = ap.parse_args()
     commit = git_commit()  # before the run: HEAD may move while it goes on
     comm = MPI.COMM_WORLD
@@ -127,6 +131,10 @@ def main() -> None:
         tmp.write_text(json.dumps(result, indent=1))
         tmp.replace(args.out)
         print(f"wrote {args.out}")
+        png = args.plot or args.out.with_suffix(".png")
+        overlay_histories_png({c: work / c / "history.csv" for c in cases}, png,
+                              title=f"friction study, Case {args.anatomy}, preset {args.preset}, {m['n_wires']} wires")
+        print(f"wrote {png}")
     comm.barrier()
 
 

@@ -13,9 +13,10 @@ from the same crimped device. The friction case is the same for all (``--frictio
 resumes the others from their checkpoints, so a study can go in sittings. The JSON file holds, per height, the
 neck metrics (eqs. 16-18), the hub's final position, contact area, penetration, equilibrium, the steps, Newton
 iterations and wall time of each stage, and the histories of the contact area and of the pole displacement
-(the paper's figures of the height study); ``--plot FILE`` draws them. A height whose run failed is recorded
-with its exit status and the end of its log, not left out. Runs under ``mpiexec -n N`` too. A measurement, not
-a test.
+(the paper's figures of the height study); ``--plot FILE`` (default: the JSON file's name with ``.png``) draws
+them, and ``FILE`` with ``_histories.png`` overlays the heights' whole histories (stages shaded). A height whose
+run failed is recorded with its exit status and the end of its log, not left out. Runs under ``mpiexec -n N``
+too. A measurement, not a test.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from _studies import deploy, log_tail, run_metrics  # benchmarks/_studies.py
 from mpi4py import MPI
 
 from contour_fenicsx.contact.laws import FRICTION_CASES
+from contour_fenicsx.io.pictures import overlay_histories_png
 
 #: Metrics of each height that the study table shows (all of metrics.json is kept too).
 KEYS = ("eta_cov", "g_max_mm", "A_neck_eq_mm2", "A_contact_eq_mm2", "A_contact_final_mm2", "u_tip_final_mm",
@@ -111,7 +113,8 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
     ap.add_argument("--work", type=Path, required=True, help="folder of the runs (kept; the study resumes from it)")
     ap.add_argument("--out", type=Path, required=True, help="JSON file of the study")
-    ap.add_argument("--plot", type=Path, default=None, help="PNG of the contact area and pole histories")
+    ap.add_argument("--plot", type=Path, default=None,
+                    help="PNG of the contact area and pole histories (default: --out with .png)")
     args = ap.parse_args()
     commit = git_commit()  # before the run: HEAD may move while it goes on
     if len(set(args.heights)) != len(args.heights):
@@ -178,9 +181,12 @@ def main() -> None:
         tmp.write_text(json.dumps(result, indent=1))
         tmp.replace(args.out)
         print(f"wrote {args.out}")
-        if args.plot is not None:
-            plot(result, args.plot)
-            print(f"wrote {args.plot}")
+        png = args.plot or args.out.with_suffix(".png")
+        plot(result, png)
+        overlay = png.with_name(png.stem + "_histories.png")
+        overlay_histories_png({f"h = {h:g} mm": work / _height_label(h) / "history.csv" for h in args.heights},
+                              overlay, title=f"release height study, Case {args.anatomy}, preset {args.preset}")
+        print(f"wrote {png} and {overlay}")
     comm.barrier()
 
 

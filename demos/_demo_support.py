@@ -1,23 +1,16 @@
 """What the demos in this folder share (a helper module, not a demo).
 
-The options every demo takes (:func:`parse_args`, :func:`parameters`), the
-neck and catheter-axis figures of an anatomy (:func:`neck_figures`), the
-result folder of a deployment (:func:`results`) and the report of its
-metrics (:func:`report`). Every function runs on every rank; only rank 0
-prints and writes.
+The options every demo takes (:func:`parse_args`, :func:`parameters`), the neck and catheter-axis figures
+of an anatomy (:func:`neck_figures`), the result folder of a deployment, the command line's
+(:func:`results`), and the report of its metrics (:func:`report`). Every function runs on every rank;
+only rank 0 prints and writes.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import gc
-import logging
-import shlex
 import sys
 import textwrap
-import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -27,17 +20,16 @@ from contour_fenicsx import tags
 from contour_fenicsx.anatomy import Anatomy
 from contour_fenicsx.contact.laws import FRICTION_CASES
 from contour_fenicsx.deploy import PRESETS, DeploymentParameters, preset
-from contour_fenicsx.deploy.resume import STAGES, prepare_checkpoint_folder
-from contour_fenicsx.deploy.run import parse_overrides
+from contour_fenicsx.deploy.resume import STAGES
+from contour_fenicsx.deploy.run import command_line as shell_command  # noqa: F401  (the demos print it)
+from contour_fenicsx.deploy.run import parse_overrides, result_folder
 from contour_fenicsx.errors import InputError
 from contour_fenicsx.geometry import ray_crossings
 from contour_fenicsx.io import ResultDir, atomic_write_json
-from contour_fenicsx.io.deploy_output import DeploymentOutput
-from contour_fenicsx.log import configure, get_logger
+from contour_fenicsx.log import configure
 
 #: ``--fast``: the reduced braid and crimp settling of tests/test_deploy_run.py, stopped after the approach.
-FAST = {"wires_per_layer": 4, "crimp_settle_time_s": 0.0005}
-FAST_STOP_AFTER = "approach"
+FAST, FAST_STOP_AFTER = {"wires_per_layer": 4, "crimp_settle_time_s": 0.0005}, "approach"
 #: The metrics :func:`report` prints.
 PRINTED = ("eta_cov", "g_max_mm", "A_contact_eq_mm2", "A_contact_final_mm2", "u_tip_final_mm", "u_tip_axial_final_mm",
            "hub_height_above_neck_mm", "max_penetration_history_mm", "kinetic_energy_final", "residual_norm_final",
@@ -47,9 +39,8 @@ PRINTED = ("eta_cov", "g_max_mm", "A_contact_eq_mm2", "A_contact_final_mm2", "u_
 def say(comm, text: str = "", *, err: bool = False) -> None:
     """Print ``text`` on rank 0 (``err``: to stderr), each line wrapped to 100 columns."""
     if comm.rank == 0:
-        for line in text.split("\n"):
-            print(textwrap.fill(line, width=100, subsequent_indent="    "), file=sys.stderr if err else sys.stdout,
-                  flush=True)
+        print("\n".join(textwrap.fill(line, width=100, subsequent_indent="    ") for line in text.split("\n")),
+              file=sys.stderr if err else sys.stdout, flush=True)
 
 
 def parse_args(doc: str, argv: list[str] | None, *, out: str, extra=None) -> argparse.Namespace:
@@ -87,11 +78,9 @@ def stop_after(args: argparse.Namespace) -> str | None:
 def neck_figures(anatomy: Anatomy, params: DeploymentParameters) -> dict:
     """Neck, sac and catheter-axis figures of ``anatomy`` (mm, mm^2, mm^3) for a release at ``params``.
 
-    ``axis_depth_mm``: the sac wall ahead of the neck centre along the
-    normal; ``axis_exit_behind_mm``: where the axis leaves the lumen through
-    the vessel wall behind the neck (``None``: through an open end);
-    ``release_height_max_mm``: the highest release height the deployment
-    accepts (0.5 mm short of the wall on the axis and of the dome height).
+    ``axis_depth_mm``: the sac wall ahead of the neck centre on the normal; ``axis_exit_behind_mm``: where
+    the axis leaves the lumen behind the neck (``None``: through an open end); ``release_height_max_mm``:
+    the highest release height accepted (0.5 mm short of the wall on the axis and of the dome height).
     """
     s, neck = anatomy.summary(), anatomy.neck
     if neck is None:
@@ -107,62 +96,13 @@ def neck_figures(anatomy: Anatomy, params: DeploymentParameters) -> dict:
             "release_height_mm": float(params.release_height_mm), "release_height_max_mm": min(depth, dome) - 0.5}
 
 
-def shell_command(where: list[str], params: DeploymentParameters, *, stop: str | None, out: Path) -> str:
-    """The ``contour-fenicsx deploy`` command line of the same deployment (``where``: ``["--case", "I"]``, ...)."""
-    base, words = PRESETS[params.preset].as_dict(), {True: "true", False: "false", None: "none"}
-    sets = [f"{k}={words[v] if v is None or isinstance(v, bool) else repr(v) if isinstance(v, float) else v}"
-            for k, v in params.as_dict().items() if k not in ("preset", "friction") and v != base[k]]
-    return shlex.join(["contour-fenicsx", "deploy", *where, "--preset", params.preset, "--friction", params.friction,
-                       *(w for s in sets for w in ("--set", s)), *(["--stop-after", stop] if stop else []), "--out", str(out)])
-
-
-@dataclass
-class Run:
-    """What a deployment writes to (:func:`results`); set :attr:`metrics` to what it returns."""
-
-    folder: ResultDir
-    checkpoints: Path
-    sink: DeploymentOutput
-    metrics: dict = field(default_factory=dict)
-
-
-@contextlib.contextmanager
 def results(out: Path, anatomy: Anatomy, params: DeploymentParameters, *, resume: bool, comm):
-    """The result folder ``out`` of one deployment of ``params`` in ``anatomy``, as a :class:`Run` (collective).
+    """The result folder ``out`` of a deployment in ``anatomy``: the CLI's (:func:`~contour_fenicsx.deploy.run.result_folder`).
 
-    While the run goes on ``out`` receives ``deploy.log`` and ``checkpoints/``
-    (``resume``: kept, with the checks of ``contour-fenicsx deploy --resume``); when the
-    block ends without an error, ``metrics.json``, ``parameters.json``,
-    ``history.csv`` and the VTX series, all at once. The deployment made in
-    the block must be closed and deleted in it: it is collected on leaving.
+    Set ``run.metrics`` in the block; close and delete the deployment made in it.
     """
     configure(rank=comm.rank)  # progress on stderr (rank 0)
-    folder, log = ResultDir(out, comm=comm), None
-    if comm.rank == 0:
-        log = logging.FileHandler(folder.live("deploy.log"), mode="a" if resume else "w")
-        log.setFormatter(logging.Formatter("%(asctime)s %(message)s", "%Y-%m-%d %H:%M:%S"))
-        get_logger().addHandler(log)
-    run, tic = Run(folder, folder.live("checkpoints"), DeploymentOutput(folder, comm=comm)), time.perf_counter()
-    try:
-        prepare_checkpoint_folder(run.checkpoints, params, resume=resume, comm=comm)
-        try:
-            yield run
-        finally:
-            run.sink.close()
-            gc.collect()  # the deployment's MPI objects are freed here, at the same point on every rank
-        run.sink.write_history()
-        run.metrics.update(anatomy=anatomy.name, resumed=resume, crimped_state_imported=None,
-                           wall_time_this_run_s=time.perf_counter() - tic)
-        folder.write_json("metrics.json", run.metrics)
-        folder.write_json("parameters.json", params.as_dict())
-        folder.commit(summary=run.metrics)
-    except BaseException:
-        folder.abort()
-        raise
-    finally:
-        if log is not None:
-            get_logger().removeHandler(log)
-            log.close()
+    return result_folder(ResultDir(out, comm=comm), params, comm=comm, resume=resume, anatomy=anatomy.name)
 
 
 def meaning(m: dict, g: dict, params: DeploymentParameters) -> list[str]:
@@ -198,11 +138,8 @@ def report(comm, out: Path, *, demo: str, argv, geometry: dict, params: Deployme
     lines = [*meaning(metrics, geometry, params), *notes]
     say(comm, f"\n== Metrics after stage {metrics['stopped_after']!r} ({metrics['n_steps']} steps) ==")
     for key in PRINTED:
-        v = metrics[key]
-        say(comm, f"  {key:28s} {v:.4g}" if isinstance(v, float) else f"  {key:28s} {v}")
-    say(comm, "\n== What the metrics say ==")
-    for line in lines:
-        say(comm, "  " + line)
+        say(comm, f"  {key:28s} {metrics[key]:.4g}" if isinstance(metrics[key], float) else f"  {key:28s} {metrics[key]}")
+    say(comm, "\n== What the metrics say ==\n" + "\n".join("  " + line for line in lines))
     if comm.rank == 0:
         atomic_write_json(Path(out) / "demo_summary.json", {
             "demo": demo, "version": contour_fenicsx.__version__, "argv": argv, "anatomy": geometry,

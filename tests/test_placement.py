@@ -11,7 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from contour_fenicsx.cli import build_parser
+from contour_fenicsx.cli.place import run as run_place
 from contour_fenicsx.errors import InputError
+from contour_fenicsx.io import ResultDir
 from contour_fenicsx.meshes import anatomy as gen
 from contour_fenicsx.meshes.braid import BraidParameters, braid_geometry
 from contour_fenicsx.placement import FastPlacementParameters, fast_placement, placement_report, wire_lengths
@@ -97,3 +100,17 @@ def test_place_command(tmp_path):
     assert out["n_wires"] == 12 and 0.0 <= out["eta_cov"] <= 1.0
     assert json.loads((tmp_path / "p" / "placement.json").read_text())["n_wires"] == 12
     assert (tmp_path / "p" / "placed_device.vtp").exists()
+
+
+@pytest.mark.mpi
+def test_place_handler_on_all_ranks(comm, shared_tmp):
+    # every rank must reach the result folder's collective calls (a rank-0-only file() call hung here)
+    out_dir = shared_tmp / "placed"
+    args = build_parser().parse_args(["place", "--case", "I", "--wires-per-layer", "6", "--no-png",
+                                      "--out", str(out_dir)])
+    out = ResultDir(out_dir, comm=comm)
+    result = run_place(args, out=out, comm=comm)
+    out.commit(summary=result)
+    assert result["n_wires"] == 12 and 0.0 <= result["eta_cov"] <= 1.0
+    assert 0.0 < result["neck_metal_coverage"] < 1.0
+    assert json.loads((out_dir / "placement.json").read_text())["n_wires"] == 12

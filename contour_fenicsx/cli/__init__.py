@@ -39,7 +39,7 @@ from contour_fenicsx.log import configure
 PROG = "contour-fenicsx"
 
 #: Subcommand modules, in the order ``--help`` lists them.
-SUBCOMMANDS: tuple[str, ...] = ("braid", "anatomy", "verify", "deploy", "place")
+SUBCOMMANDS: tuple[str, ...] = ("braid", "anatomy", "verify", "deploy", "place", "compare", "export")
 
 
 class _OneLineParser(argparse.ArgumentParser):

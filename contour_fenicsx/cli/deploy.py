@@ -25,8 +25,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     where.add_argument("--anatomy", metavar="DIR", help="folder written by `contour-fenicsx anatomy`")
     p.add_argument("--friction", choices=tuple(FRICTION_CASES), default="p1", help="friction case of the paper (default p1)")
     p.add_argument("--release-height", type=float, default=None, metavar="H",
-                   help="catheter tip height above the neck plane towards the dome, mm")
-    p.add_argument("--wires-per-layer", type=int, default=None, metavar="N", help="override the preset's wire count")
+                   help="catheter tip height above the neck plane towards the dome, mm (from 0 to 0.5 mm short of "
+                        "the sac wall ahead, checked against the anatomy before any solve)")
+    p.add_argument("--wires-per-layer", type=int, default=None, metavar="N", help="override the preset's wire count (4 to 200 per layer)")
     p.add_argument("--preset", choices=tuple(PRESETS), default="quick", help="resolution preset (default quick)")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
     p.add_argument("--stop-after", choices=STAGES, default=None,
@@ -43,7 +44,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                         "same way")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="overrides",
                    help="change one deployment parameter of the preset (DeploymentParameters field, e.g. "
-                        "axial_step_mm=0.05); repeatable")
+                        "axial_step_mm=0.05; each checked against its range with its unit, docs/deploy.md, "
+                        "\"Input checks\"); repeatable")
+    p.add_argument("--no-pictures", action="store_true",
+                   help="do not draw seat.png and history.png at the end (the export and final_state.npz are kept)")
     add_out_option(p)
     p.set_defaults(handler=run)
     return p

@@ -5,7 +5,8 @@ wall (no mechanics), as the paper's imaging-guided fast placement does, and
 reports the same neck metrics as ``deploy`` together with what a geometric
 placement cannot guarantee (wire stretch, wall penetration, wire
 interpenetration). Writes ``placement.json``, ``placed_device.vtp`` (wire
-tubes) and ``placement.png`` into ``--out``.
+tubes), ``placement.png`` and ``seat.png`` (the views of ``deploy``'s, see
+:func:`contour_fenicsx.io.pictures.seat_png`) into ``--out``.
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ import numpy as np
 from contour_fenicsx.anatomy import get_anatomy
 from contour_fenicsx.cli import add_out_option, common_options
 from contour_fenicsx.io.braid_output import _offscreen_pyvista, tube_surfaces
+from contour_fenicsx.io.export import state_from_placement
+from contour_fenicsx.io.pictures import SEAT_PNG, seat_png
 from contour_fenicsx.log import get_logger
 from contour_fenicsx.meshes.braid import BraidParameters, braid_geometry
 from contour_fenicsx.placement import FastPlacementParameters, fast_placement, placement_report
@@ -35,7 +38,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     where.add_argument("--anatomy", metavar="DIR", help="folder written by `contour-fenicsx anatomy`")
     p.add_argument("--wires-per-layer", type=int, default=72, metavar="N", help="wires per layer (default 72)")
     p.add_argument("--fill", type=float, default=1.0, help="fraction of the wall distance the device reaches (default 1)")
-    p.add_argument("--no-png", action="store_true", help="do not render placement.png")
+    p.add_argument("--no-png", action="store_true", help="do not render placement.png and seat.png")
     add_out_option(p)
     p.set_defaults(handler=run)
     return p
@@ -47,6 +50,8 @@ def run(args: argparse.Namespace, *, out, comm) -> dict:
     anatomy = get_anatomy(args.anatomy or args.case or "I", comm=comm)
     params = BraidParameters(wires_per_layer=args.wires_per_layer)
     result = None
+    # every rank takes the paths first: OutputDir.file is collective (it waits at a barrier)
+    seat, vtp, png = out.file(SEAT_PNG), out.file("placed_device.vtp"), out.file("placement.png")
     if comm.rank == 0:  # numpy geometry: one process does it, the others wait
         ref = braid_geometry(params)
         log.info(f"fast placement of {params.n_wires} wires in {anatomy.name}")
@@ -54,11 +59,13 @@ def run(args: argparse.Namespace, *, out, comm) -> dict:
         report = placement_report(pl, ref, anatomy)
         result = {"anatomy": anatomy.name, "n_wires": params.n_wires, **pl.info, **report}
         tubes = tube_surfaces(pl.geometry)
-        tubes.save(str(out.file("placed_device.vtp")))
+        tubes.save(str(vtp))
         if not args.no_png:
-            _render(pl.geometry, anatomy, tubes, out.file("placement.png"), result)
-        out.write_json("placement.json", result)
-    return comm.bcast(result, root=0)
+            _render(pl.geometry, anatomy, tubes, png, result)
+            seat_png(state_from_placement(pl, anatomy, report), seat, title=f"fast placement, {anatomy.name}")
+    result = comm.bcast(result, root=0)
+    out.write_json("placement.json", result)  # (collective)
+    return result
 
 
 def _render(geometry, anatomy, tubes, path, result) -> None:

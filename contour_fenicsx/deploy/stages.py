@@ -16,7 +16,9 @@ go as the retracting tip passes it.
 Each stage runs with adaptive steps (:class:`~contour_fenicsx.solvers.AdaptiveStepper`
 over the :class:`~contour_fenicsx.deploy.system.DeviceSystem`), records the
 history row of every accepted step and the figures of the stage
-(:class:`~contour_fenicsx.deploy.resume.StageRecord`).
+(:class:`~contour_fenicsx.deploy.resume.StageRecord`); its progress is a bar on
+rank 0's terminal or a log line every ``PROGRESS_EVERY_S`` seconds
+(:class:`~contour_fenicsx.progress.StageProgress`).
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ from contour_fenicsx.deploy.resume import CheckpointedRun, StageRecord
 from contour_fenicsx.deploy.system import DeviceSystem, StepInfo
 from contour_fenicsx.errors import ConvergenceError
 from contour_fenicsx.meshes.braid import BraidParameters, RigidTransform, build_braid_mesh
+from contour_fenicsx.progress import StageProgress
 from contour_fenicsx.solvers import AdaptiveStepper
 from contour_fenicsx.tags import HUB
 from contour_fenicsx.wall.model import WallModel
@@ -149,6 +152,8 @@ class StagePhysics(CheckpointedRun):
     hub_release_point: np.ndarray | None
     crimp_length_mm: float
     braid: Any
+    #: The progress of the stage under way (:meth:`_stage_progress`).
+    _progress: StageProgress | None = None
 
     # ------------------------------------------------------------------ building
     def _beam(self, bm: Any) -> BeamModel:
@@ -166,6 +171,22 @@ class StagePhysics(CheckpointedRun):
                             contact_options=contact_options(p), **kw)
 
     # ------------------------------------------------------------------ stepping
+    def _stage_progress(self, name: str, t0: float, t1: float) -> StageProgress:
+        """The progress of stage ``name`` from ``t0`` to at least ``t1``, begun by its first segment."""
+        bar = self._progress
+        if bar is not None and bar.name == f"deploy {name}":
+            bar.extend(t1)
+            return bar
+        self._close_progress()
+        self._progress = StageProgress(f"deploy {name}", t0, t1, comm=self.comm, every_s=PROGRESS_EVERY_S,
+                                       logger=self.log)
+        return self._progress
+
+    def _close_progress(self) -> None:
+        if self._progress is not None:
+            self._progress.close()
+            self._progress = None
+
     def _run_stage(self, name: str, t1: float, dt_max: float, *, record: StageRecord,
                    dt_initial: float | None = None, predictor: bool = False,
                    rigid_prediction: bool = False) -> StageRecord:
@@ -190,7 +211,7 @@ class StagePhysics(CheckpointedRun):
         tic = time.perf_counter()
         n0 = system.newton_iterations
         timers0 = dict(system.timers)
-        last_log = [time.perf_counter()]
+        progress = self._stage_progress(name, rec.t_start, t1)
 
         def timers() -> dict:  # the stage's timers with this segment's share so far
             return {k: rec.timers_s.get(k, 0.0) + v - timers0.get(k, 0.0) for k, v in system.timers.items()}
@@ -207,12 +228,10 @@ class StagePhysics(CheckpointedRun):
                 self.sink.step(name, row)
                 if rec.steps % self.p.output_every == 0:
                     self.sink.snapshot(name, r.t, self)
-            now = time.perf_counter()
-            if now - last_log[0] > PROGRESS_EVERY_S:
-                last_log[0] = now
-                self.log.info("deploy %s: t=%.4g/%.4g s, %d steps, dt=%.2e, %d Newton its, u_tip=%.3f mm, "
-                              "A_contact=%.3g mm^2, penetration %.2e mm", name, r.t, t1, rec.steps, r.dt,
-                              r.iterations, row["u_tip_mm"], row["A_contact_mm2"], row["max_penetration_mm"])
+            progress.update(r.t, rec.steps, rec.newton_iterations + system.newton_iterations - n0, line=lambda: (
+                f"deploy {name}: t={r.t:.4g}/{t1:.4g} s, {rec.steps} steps, dt={r.dt:.2e}, {r.iterations} Newton "
+                f"its, u_tip={row['u_tip_mm']:.3f} mm, A_contact={row['A_contact_mm2']:.3g} mm^2, penetration "
+                f"{row['max_penetration_mm']:.2e} mm"))
             self._after_step(name, rec, t=r.t, segment=seg, t_segment_start=t_seg, t1=t1, dt_next=stepper.dt,
                              wall_s=time.perf_counter() - tic, newton=system.newton_iterations - n0,
                              timers=timers())
@@ -223,6 +242,7 @@ class StagePhysics(CheckpointedRun):
         try:
             stepper.run(self.t, t1)
         except ConvergenceError as exc:
+            self._close_progress()
             last = (f"the checkpoint of the last finished stage or the last partial checkpoint in "
                     f"{self.checkpoint_dir}" if self.checkpoint_dir is not None
                     else "not kept (no checkpoint folder)")
@@ -230,6 +250,9 @@ class StagePhysics(CheckpointedRun):
                 f"deployment stage {name!r} diverged at t={system.beam.t:.6g} s: {exc}. The last good state is "
                 f"{last}. Try more device damping (rayleigh_alpha_per_s), a larger contact smoothing "
                 f"(contact_smoothing_wire_radii) or a smaller dt_min_s", diagnostics=exc.diagnostics) from exc
+        except BaseException:  # stopped (a partial checkpoint), interrupted: the bar ends before the message
+            self._close_progress()
+            raise
         finally:
             system.use_predictor = system.rigid_prediction = False
         self.t = t1
@@ -242,6 +265,7 @@ class StagePhysics(CheckpointedRun):
         return rec
 
     def _finish(self, rec: StageRecord) -> None:
+        self._close_progress()
         self.records.append(rec)
         self.log.info("deploy %s done: %d steps (%d cuts), %d Newton its, %.1f s", rec.name, rec.steps, rec.cuts,
                       rec.newton_iterations, rec.wall_time_s)
@@ -290,8 +314,20 @@ class StagePhysics(CheckpointedRun):
         wall0 = rec.wall_time_s  # a resumed crimp: the time its run before the partial checkpoint took
         tic = time.perf_counter()
         T = p.crimp_time_s
+        progress = self._stage_progress("crimp", rec.t_start, T + p.crimp_settle_time_s)
         if not resuming:
-            path_records = drive_onto_crimped_shape(beam, target, t0=0.0, duration=T)
+            done = [0, 0]  # the path's steps and Newton iterations so far
+
+            def path_step(r: Any) -> None:
+                done[0] += 1
+                done[1] += r.iterations
+                progress.update(r.t, rec.steps + done[0], rec.newton_iterations + done[1])
+
+            try:
+                path_records = drive_onto_crimped_shape(beam, target, t0=0.0, duration=T, on_step=path_step)
+            except BaseException:
+                self._close_progress()
+                raise
             rec.steps += len(path_records)
             rec.cuts += sum(r.cuts for r in path_records)
             rec.newton_iterations += sum(r.iterations for r in path_records)
@@ -443,6 +479,7 @@ class StagePhysics(CheckpointedRun):
         t0 = rec.t_start
         s.t["blooming"] = (t0, t0 + T)
         travel = abs(s.blooming_hub_mm - s.blooming_tip_mm)  # tip travel relative to the device
+        self._stage_progress("blooming", t0, t0 + T + max(self.p.hold_time_s, 0.0))  # (the path and the hold)
         self._run_stage("blooming", t0 + T, self.p.axial_step_mm * T / travel,
                         dt_initial=0.1 * self.p.axial_step_mm * T / travel, record=rec,
                         predictor=self.p.blooming_predictor)
