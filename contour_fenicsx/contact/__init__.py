@@ -7,6 +7,10 @@ and wall), and pass it to :class:`~contour_fenicsx.solvers.NonlinearSolver`.
 See docs/contact.md.
 """
 
+import contour_fenicsx.contact._cache  # noqa: F401  (first: drops cached kernels whose sources changed)
+
+# isort: split
+
 from contour_fenicsx.contact.bodies import SurfaceBody, WireBody
 from contour_fenicsx.contact.engine import ContactContribution, ContactOptions
 from contour_fenicsx.contact.laws import (

@@ -20,8 +20,8 @@ segment / triangle ids. The kernels live by concern in private modules:
 * :mod:`._pattern`: dof indices, node pairs of the matrix pattern, nodal sums.
 
 Numba's on-disk cache (``cache=True``) does not notice a change in a kernel
-that another module's kernel calls: after editing one of these modules,
-remove the ``__pycache__`` entries of the modules that import it.
+that another module's kernel calls; :mod:`._cache` (imported first by the
+package) drops every cached contact kernel when any of their sources changed.
 
 Conventions
 -----------
