@@ -5,6 +5,7 @@
 * An import inside a function body is a deliberate lazy import: its line carries
   a ``# lazy:`` comment that says why.
 * No module of the package is over 800 lines.
+* No module imports pickle or another loader that runs code from a file, nor calls eval or exec.
 """
 
 from __future__ import annotations
@@ -237,3 +238,23 @@ def test_function_local_imports_say_why_they_are_lazy():
 def test_no_module_is_over_800_lines(name):
     n = len(MODULES[name].read_text().splitlines())
     assert n <= MAX_LINES, f"{MODULES[name].relative_to(ROOT)} has {n} lines (at most {MAX_LINES})"
+
+
+#: Modules that run code from a file when they load it: no checkpoint, state or input may go through them.
+CODE_LOADERS = {"pickle", "dill", "cloudpickle", "shelve", "marshal", "joblib", "torch"}
+
+
+def test_no_module_loads_data_through_code_loaders():
+    found = []
+    for name, path in MODULES.items():
+        for node in ast.walk(_parse(path)):
+            if isinstance(node, ast.Import):
+                roots = {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                roots = {node.module.split(".")[0]}
+            elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in {"eval", "exec"}:
+                roots = {node.func.id}
+            else:
+                continue
+            found += [f"{name}:{node.lineno} {r}" for r in roots & (CODE_LOADERS | {"eval", "exec"})]
+    assert not found, found
