@@ -128,3 +128,12 @@ def test_export_and_compare_run_on_the_finished_folder(run, capfd):
         assert p["n_wires"] == m["n_wires"]
         assert c["placement_minus_deployment"]["eta_cov"] == pytest.approx(p["eta_cov"] - m["eta_cov"])
     comm.barrier()
+
+
+@pytest.mark.mpi
+def test_the_run_s_metrics_carry_the_neck_porosity(run):
+    comm, root, anatomy, out, m = run
+    assert 0.0 <= m["neck_metal_coverage"] <= 1.0
+    assert np.isfinite(m["neck_pore_density_per_mm2"]) and m["neck_pore_density_per_mm2"] >= 0.0
+    assert np.isfinite(m["neck_mean_pore_diameter_mm"]) and m["neck_mean_pore_diameter_mm"] >= 0.0
+    assert json.loads((out / "metrics.json").read_text())["neck_metal_coverage"] == m["neck_metal_coverage"]
