@@ -8,12 +8,15 @@ import contour_fenicsx  # noqa: F401  (imports dolfinx_solver before dolfinx)
 # isort: split
 
 import contextlib
+import logging
 import shutil
 import tempfile
 from pathlib import Path
 
 import pytest
 from mpi4py import MPI
+
+from contour_fenicsx.cli import main as cli_main
 
 
 @pytest.fixture(scope="session")
@@ -85,3 +88,29 @@ def _collect_garbage_after_test():
         import gc
 
         gc.collect()
+
+
+@pytest.fixture
+def run_cli(capfd):
+    """The command line in this process (faster than a subprocess).
+
+    ``run_cli("anatomy", ...)`` returns (exit status, stdout, stderr); the
+    package logger, which ``main()`` configures, is put back afterwards.
+    """
+
+    def run(*argv: str) -> tuple[int, str, str]:
+        logger = logging.getLogger("contour_fenicsx")
+        saved = (list(logger.handlers), logger.level, logger.propagate)
+        capfd.readouterr()
+        try:
+            code = cli_main(list(argv))
+        except SystemExit as exc:  # usage errors
+            code = int(exc.code or 0)
+        finally:
+            logger.handlers[:] = saved[0]
+            logger.setLevel(saved[1])
+            logger.propagate = saved[2]
+        out, err = capfd.readouterr()
+        return code, out, err
+
+    return run

@@ -109,38 +109,17 @@ def test_cli_case_json_folder_and_png(tmp_path):
     assert a.summary()["neck_rim_length_mm"] == pytest.approx(summary["neck_rim_length_mm"])
 
 
-def _main(capfd, *argv):
-    """The CLI in this process (faster than a subprocess): (exit code, stdout, stderr)."""
-    import logging
-
-    from contour_fenicsx.cli import main
-
-    logger = logging.getLogger("contour_fenicsx")
-    saved = (list(logger.handlers), logger.level, logger.propagate)  # main() configures logging
-    capfd.readouterr()
-    try:
-        code = main(["anatomy", *argv])
-    except SystemExit as exc:  # usage errors
-        code = exc.code
-    finally:
-        logger.handlers[:] = saved[0]
-        logger.setLevel(saved[1])
-        logger.propagate = saved[2]
-    out, err = capfd.readouterr()
-    return code, out, err
-
-
-def test_cli_import_with_plane_and_no_neck(tmp_path, capfd):
+def test_cli_import_with_plane_and_no_neck(tmp_path, run_cli):
     a = get_anatomy("I", edge_length_mm=0.8, cache=False)
     stl = tmp_path / "wall.stl"
     write_surface(stl, a.points, a.triangles)
     c, n = a.neck.center, a.neck.normal
-    code, out, err = _main(capfd, "--surface", str(stl), "--neck-point", *map(str, c), "--neck-normal", *map(str, n),
+    code, out, err = run_cli("anatomy", "--surface", str(stl), "--neck-point", *map(str, c), "--neck-normal", *map(str, n),
                            "--edge-length", "0.8", "--no-png", "--out", str(tmp_path / "plane"), "--json")
     assert code == 0, err
     s = json.loads(out)
     assert s["neck_rim_length_mm"] == pytest.approx(a.summary()["neck_rim_length_mm"], rel=0.03)
-    code, out, err = _main(capfd, "--surface", str(stl), "--no-neck", "--edge-length", "0.8", "--no-png", "--out",
+    code, out, err = run_cli("anatomy", "--surface", str(stl), "--no-neck", "--edge-length", "0.8", "--no-png", "--out",
                            str(tmp_path / "none"), "--json")
     assert code == 0, err
     s = json.loads(out)
@@ -148,20 +127,20 @@ def test_cli_import_with_plane_and_no_neck(tmp_path, capfd):
     assert all(s[k] is None for k in ("neck_rim_length_mm", "neck_center", "neck_normal", "sac_area_mm2", "sac_volume_mm3"))
 
 
-def test_cli_refuses_bad_input_before_writing(tmp_path, capfd):
+def test_cli_refuses_bad_input_before_writing(tmp_path, run_cli):
     empty = tmp_path / "empty.stl"
     empty.write_bytes(b"")
     out = tmp_path / "out"
-    code, stdout, err = _main(capfd, "--surface", str(empty), "--no-neck", "--out", str(out), "--json")
+    code, stdout, err = run_cli("anatomy", "--surface", str(empty), "--no-neck", "--out", str(out), "--json")
     assert code == 2 and "is empty" in err and stdout == ""
     assert not out.exists() or not any(p for p in out.iterdir() if not p.name.startswith("."))
-    code, _, err = _main(capfd, "--surface", str(empty), "--out", str(out))
+    code, _, err = run_cli("anatomy", "--surface", str(empty), "--out", str(out))
     assert code == 2 and "exactly one of" in err
-    code, _, err = _main(capfd, "--case", "I", "--no-neck", "--out", str(out))
+    code, _, err = run_cli("anatomy", "--case", "I", "--no-neck", "--out", str(out))
     assert code == 2 and "apply to --surface only" in err
-    code, _, err = _main(capfd, "--case", "I", "--edge-length", "-1", "--out", str(out))
+    code, _, err = run_cli("anatomy", "--case", "I", "--edge-length", "-1", "--out", str(out))
     assert code == 2 and "--edge-length" in err
-    code, _, _ = _main(capfd, "--out", str(out))
+    code, _, _ = run_cli("anatomy", "--out", str(out))
     assert code == 2
 
 

@@ -10,7 +10,6 @@ case) or result files in ``--out``.
 from __future__ import annotations
 
 import json
-import logging
 import math
 import re
 
@@ -19,7 +18,6 @@ import pytest
 import surface_corpus as corpus
 
 from contour_fenicsx.anatomy import load_anatomy
-from contour_fenicsx.cli import main
 from contour_fenicsx.errors import InputError
 from contour_fenicsx.geometry import self_intersections
 from contour_fenicsx.meshes.surface_checks import DEVICE_DIAMETER_RANGE_MM, DEVICE_TO_SAC_RATIO, check_sac_size
@@ -39,32 +37,15 @@ def reference(base, tmp_path_factory) -> dict:
     return import_surface(w.path, neck=neck, options=ImportOptions(edge_length_mm=corpus.EDGE_MM)).summary()
 
 
-def _run_cli(capfd, argv: list[str]) -> tuple[int, str, str]:
-    """``contour-fenicsx anatomy ...`` in this process: (exit status, stdout, stderr)."""
-    logger = logging.getLogger("contour_fenicsx")
-    saved = (list(logger.handlers), logger.level, logger.propagate)  # main() configures logging
-    capfd.readouterr()
-    try:
-        code = main(["anatomy", *argv])
-    except SystemExit as exc:  # usage errors
-        code = int(exc.code or 0)
-    finally:
-        logger.handlers[:] = saved[0]
-        logger.setLevel(saved[1])
-        logger.propagate = saved[2]
-    out, err = capfd.readouterr()
-    return code, out, err
-
-
 @pytest.mark.timeout(120, method="thread")  # a hang is a failure
 @pytest.mark.parametrize("name", list(corpus.CASES))
-def test_damaged_surface_gets_a_clear_answer(name, base, reference, tmp_path, capfd):
+def test_damaged_surface_gets_a_clear_answer(name, base, reference, tmp_path, run_cli):
     written, expect = corpus.write_case(name, base, tmp_path / "in")
     out = tmp_path / "out"
     argv = ["--surface", str(written.path), *written.args, "--no-png", "--quiet", "--json", "--out", str(out)]
     if "--edge-length" not in written.args:
         argv += ["--edge-length", str(corpus.EDGE_MM)]
-    code, stdout, stderr = _run_cli(capfd, argv)
+    code, stdout, stderr = run_cli("anatomy", *argv)
     assert "Traceback" not in stderr and "internal error" not in stderr, stderr
     if expect.refused is not None:
         lines = stderr.strip().splitlines()
