@@ -24,6 +24,7 @@ CASE_MODULES: tuple[str, ...] = (
     "contour_fenicsx.beam.verification",
     "contour_fenicsx.wall.verification",
     "contour_fenicsx.contact.verification",
+    "contour_fenicsx.nitinol_verification",
 )
 
 
@@ -78,14 +79,14 @@ def load_cases() -> dict[str, Case]:
 
 
 def _max_error(rel_error: Any) -> float:
+    """The largest of the relative errors; NaN when any is NaN or there is none (a NaN must not pass)."""
     if rel_error is None:
         return math.nan
-    if isinstance(rel_error, Mapping):
-        vals = [_max_error(v) for v in rel_error.values()]
-        return max(vals) if vals else math.nan
-    if isinstance(rel_error, (list, tuple)):
-        vals = [_max_error(v) for v in rel_error]
-        return max(vals) if vals else math.nan
+    if isinstance(rel_error, (Mapping, list, tuple)):
+        vals = [_max_error(v) for v in (rel_error.values() if isinstance(rel_error, Mapping) else rel_error)]
+        if not vals or any(math.isnan(v) for v in vals):
+            return math.nan
+        return max(vals)
     return abs(float(rel_error))
 
 
