@@ -5,6 +5,12 @@ row per contact point; each rank holds the points whose slave segment it
 owns, so concatenating over ranks gives every point once) and a
 :attr:`~ContactState.summary` dict reduced over all ranks. :func:`nodal_fields`
 turns the contact forces into P1 fields on a body's mesh for ParaView.
+
+The wire-wire penetration of the summary is that of the deepest point of
+every pair of centreline pieces (:func:`~contour_fenicsx.contact._wire_wire.wire_wire_deepest`,
+the ``deepest_*`` rows), not only that of the contact points: line contact
+samples a shallow crossing at Gauss points, between which the centrelines
+may come closer.
 """
 
 from __future__ import annotations
@@ -17,7 +23,8 @@ import numpy as np
 from mpi4py import MPI
 
 from contour_fenicsx.contact import _kernels as K
-from contour_fenicsx.contact.laws import penalty_potential
+from contour_fenicsx.contact._wire_wire import wire_wire_deepest
+from contour_fenicsx.contact.laws import WIRE_WIRE, penalty_potential
 
 
 @dataclass
@@ -42,9 +49,17 @@ class ContactState:
         zone_weight: Wire-wire contact weight next to an excluded zone
             (``ContactOptions.exclusion_ramp_mm``; 1 elsewhere); the force is
             scaled by it, and so is the penetration in the summary.
-        summary: Counts, forces, maximum penetration per pair type, wall
-            contact area (mm^2), penalty energy (mJ = N mm); identical on all
-            ranks.
+        deepest_pieces: ``(m, 2)`` the (slave, master) centreline pieces of
+            this rank's wire-wire candidate pairs whose centrelines overlap
+            (one row per pair, whether or not a contact point is active).
+        deepest_penetration_mm: The depth of each such pair at its deepest
+            point (sum of radii minus the pieces' smallest distance).
+        deepest_point: That point on the slave centreline.
+        deepest_zone_weight: The zone weight there (as ``zone_weight``).
+        summary: Counts, forces, maximum penetration per pair type (for
+            wire-wire the deeper of the contact points and the deepest
+            points, each times its zone weight), wall contact area (mm^2),
+            penalty energy (mJ = N mm); identical on all ranks.
     """
 
     pair_type: np.ndarray
@@ -61,6 +76,10 @@ class ContactState:
     stick: np.ndarray
     slip_increment_mm: np.ndarray
     zone_weight: np.ndarray | None = None
+    deepest_pieces: np.ndarray | None = None
+    deepest_penetration_mm: np.ndarray | None = None
+    deepest_point: np.ndarray | None = None
+    deepest_zone_weight: np.ndarray | None = None
     summary: dict = field(default_factory=dict)
 
     @property
@@ -90,9 +109,11 @@ class ContactState:
             stick=ii[:, K.II_STICK].astype(bool), slip_increment_mm=fi[:, K.FI_SLIPINC],
             zone_weight=zone,
         )
+        st.deepest_pieces, st.deepest_penetration_mm, st.deepest_point, st.deepest_zone_weight = _deepest(eng)
+        deep = st.deepest_penetration_mm * st.deepest_zone_weight
         summary: dict = {"pairs": {}}
         # the loop below is collective: every rank must walk the same names and skip the same ones
-        local_types = {r.pair_type for r in recs}
+        local_types = {r.pair_type for r in recs} | ({WIRE_WIRE} if len(deep) else set())
         names = sorted(set(eng.laws.pair_types()).union(*comm.allgather(sorted(local_types))))
         fn = st.normal_force_N
         ft = np.linalg.norm(st.tangential_force_N, axis=1) if len(fn) else np.zeros(0)
@@ -114,6 +135,8 @@ class ContactState:
             if n_act == 0 and not comm.allreduce(name in local_types, op=MPI.LOR):
                 continue
             pen = float((-st.gap_mm[m] * zone[m]).max()) if m.any() else 0.0
+            if name == WIRE_WIRE and len(deep):
+                pen = max(pen, float(deep.max()))
             summary["pairs"][name] = {
                 "active_points": n_act,
                 "sticking_points": comm.allreduce(int((m & st.stick).sum()), op=MPI.SUM),
@@ -139,6 +162,16 @@ class ContactState:
                             for k, v in eng.stats.items()}
         st.summary = summary
         return st
+
+
+def _deepest(eng) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The deepest point of this rank's overlapping wire-wire candidate pairs (see :class:`ContactState`)."""
+    cand = eng.cand_ww
+    if not len(cand) or not eng.options.wire_wire:
+        return np.zeros((0, 2), dtype=np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros(0)
+    k, pen, _, _, point, zone = wire_wire_deepest(eng.x, eng.piece_nodes, eng.piece_coef, eng.piece_radius, cand,
+                                                  eng.node_ww)
+    return cand[k], pen, point, zone
 
 
 def nodal_fields(eng, body) -> dict[str, dolfinx.fem.Function]:
