@@ -3,6 +3,8 @@ run by ``tools/test`` under ``mpiexec -n 2``."""
 
 from __future__ import annotations
 
+import os
+
 import contour_fenicsx  # noqa: F401  (imports dolfinx_solver before dolfinx)
 
 # isort: split
@@ -64,6 +66,11 @@ def _serial_section(comm):
 def serial_section():
     """``with serial_section(comm): ...`` (see :func:`_serial_section`)."""
     return _serial_section
+
+
+# Tests crimp for themselves: a crimp reused from an earlier test (or from the user's cache) would change what
+# they measure. tests/test_crimp_cache.py switches the cache on where it is the subject.
+os.environ["CONTOUR_FENICSX_CRIMP_CACHE"] = "off"
 
 
 @pytest.fixture(autouse=True, scope="module")

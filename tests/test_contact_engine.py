@@ -544,3 +544,44 @@ def test_summary_agrees_when_only_some_ranks_hold_an_empty_record_set(comm):
     assert pairs["wire-wire"]["max_penetration_mm"] == pytest.approx(1e-4 * comm.size)
     assert pairs["wire-catheter"]["active_points"] == 0  # held (empty) on one rank: listed, with zeros
     assert "wire-wall" not in pairs  # held by none
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("relative", [False, True])
+def test_the_relative_verlet_test_keeps_the_lists_of_a_scene_moved_as_a_whole(comm, relative):
+    """Everything translated by more than half the skin: the plain test rebuilds, the relative one does not;
+    one wire moved against the others rebuilds under both."""
+    solver, contact, (u, w) = scene(comm, options=ContactOptions(relative_rebuild=relative))
+    contact.prepare()
+    n0 = contact.stats["rebuilds"]
+    shift = 0.04  # > skin / 2 = one wire radius
+    u.x.array.reshape(-1, 3)[:, 0] += shift
+    w.x.array.reshape(-1, 3)[:, 0] += shift
+    contact.prepare()
+    assert contact.stats["rebuilds"] == n0 + (0 if relative else 1)
+    n1 = contact.stats["rebuilds"]
+    X = u.function_space.tabulate_dof_coordinates()
+    crossing = np.isclose(X[:, 2], X[:, 2].max())  # the crossing wire (the highest)
+    u.x.array.reshape(-1, 3)[crossing, 1] += shift
+    contact.prepare()
+    assert contact.stats["rebuilds"] == n1 + 1
+
+
+def test_clearance_is_the_distance_to_the_nearest_other_body():
+    """Two parallel wires 0.2 mm apart (axis to axis) above a catheter-free plane at z = -0.1."""
+    comm = MPI.COMM_SELF
+    mesh, tags = polyline_mesh(comm, [_line([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], 10),
+                                      _line([0.0, 0.2, 0.0], [1.0, 0.2, 0.0], 10)])
+    V = dolfinx.fem.functionspace(mesh, ("Lagrange", 1, (3,)))
+    u = dolfinx.fem.Function(V, name="u")
+    F = 1e-3 * ufl.dot(u, ufl.TestFunction(V)) * ufl.dx(metadata={"quadrature_degree": 1})
+    contact = ContactContribution(wires=[WireBody(u, radius_mm=R_WIRE, wire_ids=tags)],
+                                  obstacles=[Plane([0, 0, -0.1], [0, 0, 1])], laws=default_laws(wire_radius_mm=R_WIRE))
+    solver = NonlinearSolver(F, u, contributions=[contact], options=SolverOptions(), prefix="t_clear_")
+    contact.prepare()
+    nodes = np.arange(contact.n_nodes)
+    c = contact.clearance(nodes, reach_mm=0.5)
+    # the plane is 0.1 mm below both axes: 0.1 - r; the other wire 0.2 - 2r: the plane is nearer
+    np.testing.assert_allclose(c, 0.1 - R_WIRE, atol=1e-12)
+    np.testing.assert_allclose(contact.clearance(nodes, reach_mm=0.05), 0.05)
+    solver.destroy()

@@ -35,6 +35,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--crimped-state", metavar="FILE", default=None,
                    help="import this crimped state (checkpoints/crimped_state.npz of an earlier run with the same "
                         "braid and catheter) instead of crimping: the paper's imported preloaded configuration")
+    p.add_argument("--no-crimp-cache", action="store_true",
+                   help="crimp even when the crimp cache holds this braid's crimped state from the same code and "
+                        "crimp parameters (the cache: $CONTOUR_FENICSX_CRIMP_CACHE, default "
+                        "~/.cache/contour-fenicsx/crimped; docs/deploy.md)")
     p.add_argument("--checkpoint-every", type=float, default=600.0, metavar="SECONDS",
                    help="inside a stage, save a partial checkpoint when this much wall time has passed since the "
                         "last one (default 600; 0: after every step); --resume continues from it")

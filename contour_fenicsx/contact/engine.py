@@ -28,7 +28,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -36,95 +35,19 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from contour_fenicsx.contact import _kernels as K
+from contour_fenicsx.contact import proximity
 from contour_fenicsx.contact._petsc import insert_blocks
 from contour_fenicsx.contact._topology import excluded_nodes, gather_segments, gather_triangles, wire_wire_weights
 from contour_fenicsx.contact.bodies import SurfaceBody, WireBody
 from contour_fenicsx.contact.laws import WIRE_WALL, WIRE_WIRE, ContactLaws
 from contour_fenicsx.contact.obstacles import Obstacle
+from contour_fenicsx.contact.options import ContactOptions
 from contour_fenicsx.contact.output import ContactState
 from contour_fenicsx.errors import InputError
 from contour_fenicsx.solvers.sparsity import sorted_unique
 
 KIND_NAMES = {K.KIND_POINT: "wire-wire point", K.KIND_LINE: "wire-wire line", K.KIND_WALL: "wire-wall",
               K.KIND_OBSTACLE: "wire-obstacle"}
-
-
-@dataclass(frozen=True)
-class ContactOptions:
-    """Search and integration settings.
-
-    Attributes:
-        skin_mm: Verlet skin: pairs closer than contact distance + skin are
-            candidates; the list is rebuilt when a node has moved more than
-            skin / 2. Default: twice the largest wire radius.
-        exclude_neighbours: Centreline pieces of the same wire at most this
-            many pieces apart along it never contact each other (pieces are
-            centred on the nodes; those at most 2 apart share a node).
-        gauss_line: Gauss points per slave segment for wire-wire line contact.
-        gauss_wall: Gauss points per segment for wire-wall contact.
-        gauss_obstacle: Gauss points per segment for wire-obstacle contact.
-        point_line_angles_deg: (a1, a2): below a1 crossing wires use line
-            contact only, above a2 point contact only, smooth blend in between.
-        wire_wire: Search wire-wire contact at all.
-        grid_cell_factor: Broad-phase grid cell size relative to the mean
-            grown box size.
-        exclusion_ramp_mm: Length along the wires over which wire-wire
-            contact fades in next to vertices excluded from it (0: on/off).
-            With on/off, a crossing that slides out of an excluded zone
-            (the braid's pole zones, where the wires overlap) takes up its
-            whole penetration force at once, and Newton cycles between the
-            two sides. With a ramp, the force is scaled by the smoothstep of
-            the distance from the zone and the penetration reported for such
-            points is scaled alike.
-        tangent_chunk: Slaves per chunk when tangent blocks are evaluated and
-            inserted (bounds the memory of the dense blocks).
-        geometric_tangent: Keep the normal force's geometric term
-            ``t_n d^2 g`` (the gap's curvature: the normal turning as the
-            bodies slide) in the contact tangent. False: the Gauss-Newton
-            normal tangent ``eps_n dg dg`` (positive semi-definite; the
-            friction and blending-weight terms stay). The residual is
-            unchanged; Newton converges linearly where the dropped term
-            matters.
-        tangent_with_residual: Evaluate the tangent blocks together with
-            the residual when every candidate list fits in one chunk of
-            ``tangent_chunk`` slaves; the Jacobian at the same iterate then
-            reuses them instead of evaluating every pair again. Newton asks
-            for the Jacobian at every iterate but its last, so this saves one
-            evaluation of the kernels per iteration (the tangents of the last
-            iterate are computed for nothing). The records are the same
-            either way.
-    """
-
-    skin_mm: float | None = None
-    exclude_neighbours: int = 3
-    gauss_line: int = 3
-    gauss_wall: int = 3
-    gauss_obstacle: int = 2
-    point_line_angles_deg: tuple[float, float] = (10.0, 20.0)
-    wire_wire: bool = True
-    grid_cell_factor: float = 1.0
-    tangent_chunk: int = 4096
-    exclusion_ramp_mm: float = 0.0
-    geometric_tangent: bool = True
-    tangent_with_residual: bool = True
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.exclusion_ramp_mm) and self.exclusion_ramp_mm >= 0):
-            raise InputError(f"exclusion_ramp_mm must be >= 0 (0: on/off), got {self.exclusion_ramp_mm!r}")
-        if self.skin_mm is not None and not (math.isfinite(self.skin_mm) and self.skin_mm > 0):
-            raise InputError(f"ContactOptions.skin_mm must be positive, got {self.skin_mm!r}")
-        if self.exclude_neighbours < 2:
-            raise InputError("ContactOptions.exclude_neighbours must be >= 2 (pieces up to 2 apart share a node)")
-        for n in ("gauss_line", "gauss_wall", "gauss_obstacle"):
-            if not (1 <= getattr(self, n) <= 8):
-                raise InputError(f"ContactOptions.{n} must be between 1 and 8")
-        a1, a2 = self.point_line_angles_deg
-        if not (0.0 < a1 < a2 < 90.0):
-            raise InputError(f"point_line_angles_deg must satisfy 0 < a1 < a2 < 90, got {self.point_line_angles_deg}")
-        if not self.grid_cell_factor > 0:
-            raise InputError("grid_cell_factor must be positive")
-        if self.tangent_chunk < 1:
-            raise InputError("tangent_chunk must be >= 1")
 
 
 class RecordSet(NamedTuple):
@@ -317,10 +240,23 @@ class ContactContribution:
         self.x = x
         self._cache = {}
         self._cache_key = key
-        if self._x_build is None or K.max_displacement2(self.x, self._x_build) > (0.5 * self.skin) ** 2:
+        if self._x_build is None or self._moved_beyond_skin():
             self._rebuild()
         if self.walls:  # the residual records are needed anyway; blends may need new pattern pairs
             self._pattern_for_blends(self._records(self._eager_tangent()))
+
+    def _moved_beyond_skin(self) -> bool:
+        """Whether some pair may have come closer than the skin since the last build (same on every rank)."""
+        assert self._x_build is not None
+        if not self.options.relative_rebuild:
+            return K.max_displacement2(self.x, self._x_build) > (0.5 * self.skin) ** 2
+        n_wire = self._node_off[len(self.wires)]
+        wall_on = None
+        if self.walls:
+            wall_on = (~self.node_excl[WIRE_WALL][:n_wire] if WIRE_WALL in self.node_excl
+                       else np.ones(n_wire, dtype=bool))
+        return proximity.moved_beyond_skin(self.x - self._x_build, n_wire_nodes=n_wire, skin_mm=self.skin,
+                                           wire_wire=self.options.wire_wire, wall_on=wall_on)
 
     def _rebuild(self) -> None:
         """New candidate lists from the current positions; grow the pattern if needed."""
@@ -767,6 +703,32 @@ class ContactContribution:
             flags[n] = 1
         self.comm.Allreduce(MPI.IN_PLACE, flags, op=MPI.MAX)
         return flags.astype(bool)
+
+    def candidate_node_pairs(self) -> np.ndarray:
+        """Keys ``i * n_nodes + j`` of the node pairs of this rank's candidate pairs (wire-wire, wire-wall), sorted.
+
+        From the last candidate build (the pairs within the search skin then); the other ranks hold theirs.
+        """
+        return self._candidate_keys
+
+    def obstacle_contact_nodes(self) -> np.ndarray:
+        """Contact-node ids in this rank's active wire-obstacle records (e.g. the catheter) at the current iterate."""
+        self.prepare()
+        obstacle_types = {o.pair_type for o in self.obstacles}
+        parts = [rs.nodes[rs.nodes >= 0] for rs in self._records(False) if rs.pair_type in obstacle_types]
+        parts = [p[p < self.n_nodes] for p in parts]
+        return np.unique(np.concatenate(parts)) if parts else np.zeros(0, dtype=np.int64)
+
+    def clearance(self, nodes: np.ndarray, *, reach_mm: float) -> np.ndarray:
+        """How far each wire node in ``nodes`` is from touching anything now, at most ``reach_mm`` (mm, local).
+
+        See :func:`~contour_fenicsx.contact.proximity.clearance` (other wires, the walls, the obstacles).
+        """
+        walls = [(lambda pts, pad, b=b: self.wall_distance(b, pts, max_distance_mm=pad)[0], b.thickness_mm)
+                 for b in self.walls]
+        return proximity.clearance(self.x, np.asarray(nodes, dtype=np.int64), seg_nodes=self.seg_nodes,
+                                   seg_wire=self.seg_wire, seg_radius=self.seg_radius, n_nodes=self.n_nodes,
+                                   walls=walls, obstacles=self.obstacles, reach_mm=reach_mm)
 
     def body_node_ids(self, body) -> np.ndarray:
         """Global contact-node ids of ``body``'s local geometry nodes (owned and ghost)."""

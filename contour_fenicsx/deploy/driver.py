@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from contour_fenicsx.contact.laws import friction_case
+from contour_fenicsx.deploy.crimp_cache import CrimpCache
 from contour_fenicsx.deploy.metrics import deployment_metrics
 from contour_fenicsx.deploy.protocol import DeploymentParameters
 from contour_fenicsx.deploy.resume import STAGES, StageRecord, check_timing
@@ -70,6 +71,10 @@ class Deployment(StagePhysics):
             the start (wall time, s), with a partial checkpoint
             (:class:`~contour_fenicsx.errors.RunStopped`); ``None``: no limit.
             For batch jobs with a time limit: resume in the next job.
+        crimp_cache: Reuse the crimped state of an earlier run with the same
+            braid, crimp parameters and code from this cache, and store this
+            run's crimp there (:mod:`~contour_fenicsx.deploy.crimp_cache`);
+            ``None``: crimp unless ``crimped_state`` is given.
 
     Stopping: :attr:`stop_requested` set to True (the command line does it on
     SIGTERM) stops the run in the same way after the current step.
@@ -77,7 +82,8 @@ class Deployment(StagePhysics):
 
     def __init__(self, params: DeploymentParameters, anatomy: Any = None, *, comm: Any,
                  checkpoint_dir: Path | None = None, crimped_state: Path | None = None, sink: Any = None,
-                 checkpoint_every_s: float = 600.0, max_wall_time_s: float | None = None) -> None:
+                 checkpoint_every_s: float = 600.0, max_wall_time_s: float | None = None,
+                 crimp_cache: CrimpCache | None = None) -> None:
         super().__init__(comm=comm, checkpoint_dir=checkpoint_dir, crimped_state=crimped_state,
                          checkpoint_every_s=checkpoint_every_s, max_wall_time_s=max_wall_time_s)
         self.p = params
@@ -95,6 +101,9 @@ class Deployment(StagePhysics):
         #: Where the pusher lets the hub go (the monitored pole's reference, see :meth:`place`).
         self.hub_release_point: np.ndarray | None = None
         self.size_warning: str | None = None
+        self.crimp_cache = crimp_cache
+        #: Whether the crimped state came from :attr:`crimp_cache` (set by :meth:`run`).
+        self.crimp_from_cache = False
         if anatomy is not None:
             self.check_sizes()
 
@@ -156,12 +165,15 @@ class Deployment(StagePhysics):
         if self.anatomy is None:
             raise InputError("Deployment.run needs an anatomy (only crimp() works without one)")
         done = self._finished_stages(resume)
+        cache_key = self._look_up_crimp(done)
         crimp_file = self._crimp_file()
         if self.crimped_state is None and not ("crimp" in done and crimp_file.is_file()):
             done = set()  # nothing after a missing crimp can be trusted
             self._begin_crimp(resume=resume)
             self.crimp(crimp_file)
             self._crimp_finished()
+            if cache_key is not None and self.crimp_cache is not None and self.comm.rank == 0:
+                self.crimp_cache.store(cache_key, crimp_file)
         imported = self._import_crimped_state(done)
         self.place(imported or crimp_file)
         if imported is not None:
@@ -176,4 +188,24 @@ class Deployment(StagePhysics):
                 self._stage_finished(name)
         m = deployment_metrics(self)
         m["stopped_after"] = STAGES[max(final, last)]
+        m["crimped_state_from_cache"] = self.crimp_from_cache
         return m
+
+    def _look_up_crimp(self, done: set[str]) -> str | None:
+        """Take the crimped state from the cache when it has this run's; return the cache key (collective).
+
+        ``None`` when no cache is used: a crimped state was given, or this run's own crimp is done.
+        """
+        if self.crimp_cache is None or self.crimped_state is not None:
+            return None
+        if "crimp" in done and self.checkpoint_dir is not None and self._crimp_file().is_file():
+            return None
+        key = self.crimp_cache.key(self.p, self.braid_params)
+        hit = self.crimp_cache.lookup(key) if self.comm.rank == 0 else None
+        hit = self.comm.bcast(hit, root=0)
+        if hit is not None:
+            self.crimped_state = Path(hit)
+            self.crimp_from_cache = True
+            self.log.info("deploy: crimped state from the cache, %s (the crimp of this braid, catheter and code "
+                          "was done before; --no-crimp-cache to crimp again)", hit)
+        return key

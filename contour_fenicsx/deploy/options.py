@@ -110,4 +110,5 @@ def contact_options(params: DeploymentParameters) -> ContactOptions:
     """
     return ContactOptions(exclusion_ramp_mm=params.pole_contact_ramp_mm,
                           geometric_tangent=params.contact_geometric_tangent,
-                          tangent_chunk=params.contact_tangent_chunk)
+                          tangent_chunk=params.contact_tangent_chunk,
+                          relative_rebuild=params.contact_relative_rebuild)

@@ -38,6 +38,8 @@ CATHETER_0027_RADIUS_MM = 0.3429
 PRESET_NAMES = ("quick", "standard", "full")
 #: SNES line searches of the coupled Newton solve.
 LINE_SEARCHES = ("basic", "bt", "l2", "cp")
+#: What the Newton translation cap bounds (docs/deploy.md, "Safeguards of the Newton solves").
+TRANSLATION_CAPS = ("vertex", "pairs", "closing", "clearance")
 #: Wires per layer of the paper's device, whose crossing spacing sets the coarsest mesh accepted.
 PAPER_WIRES_PER_LAYER = 72
 #: Longest element accepted, in units of the longest crossing interval along a wire of the paper's braid.
@@ -179,10 +181,12 @@ FIELD_RANGES: dict[str, FieldRange] = {
     "crimp_predictor": _switch(),
     "pole_contact_ramp_mm": _length(),
     "contact_geometric_tangent": _switch(),
+    "contact_relative_rebuild": _switch(),
     "wall_tangent_per_step": _switch(),
     "freeze_idle_wall": _switch(),
     "max_translation_update_wire_radii": _number("a distance", "wire radii", zero=True),
     "free_translation_update_wire_radii": _number("a distance", "wire radii", zero=True),
+    "translation_cap": _name("a translation cap", TRANSLATION_CAPS),
     "newton_stagnation_atol_N": _number("a residual", "N", zero=True),
     "forced_step_residual_N": _number("a residual", "N", zero=True),
     "forced_step_below_s": _time(),
@@ -264,12 +268,19 @@ class DeploymentParameters:
         crimp_predictor: Start the crimp settling's Newton solves from the last increment scaled to the step.
         pole_contact_ramp_mm: Length over which wire-wire contact fades in next to the pole zones [> 0 mm].
         contact_geometric_tangent: Keep the gap-curvature term in the contact tangent (False: Gauss-Newton).
+        contact_relative_rebuild: Rebuild the contact candidates by each pair type's relative motion, not each
+            node's displacement (a device pushed as a whole keeps its lists; docs/contact.md).
         wall_tangent_per_step: Reuse the wall's Jacobian rows of a step's first Newton iteration (modified Newton).
         freeze_idle_wall: Hold the wall out of the Newton solves while it is at rest and untouched.
         max_translation_update_wire_radii: Cap on a vertex's translation per Newton iteration, wire radii (0: none)
             [>= 0 wire radii].
         free_translation_update_wire_radii: The same cap for vertices with no contact partner, wire radii
             [>= 0 wire radii].
+        translation_cap: What the cap bounds: ``vertex`` each vertex's translation near contact, ``pairs`` the
+            relative translation within each contact candidate pair, ``closing`` only its part that brings the
+            pair's nodes closer (with ``pairs`` and ``closing`` the free cap holds for every vertex),
+            ``clearance`` as ``vertex`` but a free vertex may move half its distance from anything else
+            [{vertex pairs closing clearance}].
         newton_stagnation_atol_N: A Newton solve stagnating below this residual counts as converged (0: off) [>= 0 N].
         forced_step_residual_N: Largest residual of a forced (accepted unconverged) step (0: none forced) [>= 0 N].
         forced_step_below_s: Only steps shorter than this may be forced [> 0 s].
@@ -323,10 +334,12 @@ class DeploymentParameters:
     crimp_predictor: bool = True
     pole_contact_ramp_mm: float = 1.0
     contact_geometric_tangent: bool = False
+    contact_relative_rebuild: bool = False
     wall_tangent_per_step: bool = True
     freeze_idle_wall: bool = True
     max_translation_update_wire_radii: float = 0.25
     free_translation_update_wire_radii: float = 1.0
+    translation_cap: str = "vertex"
     newton_stagnation_atol_N: float = 1e-2
     forced_step_residual_N: float = 0.15
     forced_step_below_s: float = 1e-3

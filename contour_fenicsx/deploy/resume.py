@@ -65,11 +65,12 @@ RELEASE_ONLY = frozenset({"friction", "d1_damping_factor", "release_time_s", "ma
 #: Parameters of the linear algebra alone (how the Newton systems are factorized, how the contact tangents are
 #: evaluated): they change no converged state beyond round-off, so a run may resume with other values at any
 #: stage.
-LINEAR_ALGEBRA_ONLY = frozenset({"mumps_ordering", "contact_tangent_chunk"})
+LINEAR_ALGEBRA_ONLY = frozenset({"mumps_ordering", "contact_tangent_chunk", "contact_relative_rebuild"})
 #: Safeguards and initial guesses of the Newton iterations (how far one iteration may move a wire vertex, where
 #: it starts): they change the path of the iterates, not the equations that a converged step satisfies, so a run
 #: may resume with other values at any stage. The change is logged.
 NEWTON_PATH_ONLY = frozenset({"max_translation_update_wire_radii", "free_translation_update_wire_radii",
+                              "translation_cap",
                               "crimp_predictor", "settle_predictor", "approach_predictor", "blooming_predictor"})
 
 @dataclass

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from contour_fenicsx.anatomy import get_anatomy
+from contour_fenicsx.deploy.crimp_cache import CrimpCache, default_cache_folder
 from contour_fenicsx.deploy.driver import Deployment
 from contour_fenicsx.deploy.protocol import (
     FIELD_RANGES,
@@ -299,11 +300,15 @@ def run_from_cli(args: argparse.Namespace, *, out: Any, comm: Any) -> dict:
                  comm.size, ", resuming" if args.resume else "")
         run.anatomy, run.started = anatomy.name, time.perf_counter()
         run.crimped_state = None if crimped is None else str(Path(crimped).resolve())
+        folder = None if getattr(args, "no_crimp_cache", False) else default_cache_folder()
+        cache = None if folder is None else CrimpCache(folder)
         dep = Deployment(params, anatomy, comm=comm, checkpoint_dir=run.checkpoints, sink=run.sink,
-                         crimped_state=crimped, checkpoint_every_s=every, max_wall_time_s=limit)
+                         crimped_state=crimped, checkpoint_every_s=every, max_wall_time_s=limit, crimp_cache=cache)
         previous = _stop_on_sigterm(dep)
         try:
             metrics = dep.run(resume=args.resume, stop_after=getattr(args, "stop_after", None))
+            if dep.crimp_from_cache and dep.crimped_state is not None:
+                run.crimped_state = str(Path(dep.crimped_state).resolve())
             spec = str(Path(args.anatomy).resolve()) if args.anatomy else (args.case or "I")
             state = state_from_deployment(dep, metrics, anatomy_spec=spec, edge_length_mm=edge)
         finally:

@@ -432,6 +432,7 @@ class StagePhysics(CheckpointedRun):
                                      catheter_path=lambda t: (p.catheter_radius_mm, sched.tip(t)), grip=grip,
                                      max_translation_update_mm=p.max_translation_update_wire_radii * self.r_wire,
                                      free_translation_update_mm=p.free_translation_update_wire_radii * self.r_wire,
+                                     translation_cap=p.translation_cap,
                                      freeze_idle_wall=p.freeze_idle_wall)
         self.system = system
         self.braid = bm

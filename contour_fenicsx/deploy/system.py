@@ -32,6 +32,7 @@ from contour_fenicsx.contact.laws import WIRE_WALL, WIRE_WIRE, ContactLaws
 from contour_fenicsx.deploy import system_state
 from contour_fenicsx.deploy.grip import ReactionRelease
 from contour_fenicsx.deploy.options import coupled_solver_options
+from contour_fenicsx.deploy.protocol import TRANSLATION_CAPS
 from contour_fenicsx.errors import InputError
 from contour_fenicsx.io.checkpoint import StateArrays
 from contour_fenicsx.solvers import NonlinearSolver, SolveReport, SolverOptions
@@ -62,6 +63,8 @@ MAX_EXTRAPOLATION = 2.0
 #: A wall whose unknowns changed by at most this much (max norm, mm and rad) over the last step counts as at rest
 #: (:meth:`DeviceSystem.step` may then freeze it). An untouched wall moves by round-off only.
 WALL_REST_TOL = 1e-9
+#: With ``translation_cap="clearance"``: the farthest a free vertex's clearance is looked for (mm).
+CLEARANCE_REACH_MM = 0.3
 
 
 class DeviceSystem:
@@ -98,6 +101,16 @@ class DeviceSystem:
             every vertex). Such a vertex cannot jump across a contact state
             in one iteration, and the fixed cap only slows the blooming
             front (docs/deploy.md).
+        translation_cap: What ``max_translation_update_mm`` bounds: ``"vertex"``
+            the translation of every vertex near contact; ``"pairs"`` the
+            *relative* translation of the two nodes of every contact candidate
+            pair (wire-wire, wire-wall) and the translation of vertices touching
+            the catheter, with ``free_translation_update_mm`` on every vertex:
+            a bundle moving as one is not slowed, two wires closing on each
+            other are. ``"clearance"``: the vertex cap near contact as
+            ``"vertex"``, and a free vertex may move half its clearance (its
+            distance from any other wire, the wall or the catheter, up to
+            0.3 mm) when that is more than the free cap.
         predictor: Start Newton from the last accepted increment scaled to
             the step (see :meth:`predict`). Off by default: Newton started
             from the prediction can fall into 2-cycles where the same step
@@ -111,13 +124,19 @@ class DeviceSystem:
                  contact_options: ContactOptions | None = None, wall_activation: bool = True,
                  prefix: str = "deploy_", predictor: bool = False, grip: Any = None,
                  max_translation_update_mm: float = 0.0, free_translation_update_mm: float = 0.0,
-                 freeze_idle_wall: bool = False) -> None:
+                 translation_cap: str = "vertex", freeze_idle_wall: bool = False) -> None:
         self.beam = beam
         self.grip = grip
         #: Reactions of removed conditions, fading out as loads (:meth:`release_hub`, :meth:`fade_out_reactions`).
         self.releases: list[ReactionRelease] = []
         self.max_translation_update_mm = float(max_translation_update_mm)
         self.free_translation_update_mm = float(free_translation_update_mm)
+        if translation_cap not in TRANSLATION_CAPS:
+            raise InputError(f"translation_cap must be one of {', '.join(TRANSLATION_CAPS)}, got {translation_cap!r}")
+        self.translation_cap = translation_cap
+        self._cap_dofs: tuple[np.ndarray, np.ndarray] | None = None
+        #: Newton updates scaled down, by the limit that bound them (diagnostics).
+        self.cap_binding = {"near": 0, "free": 0, "pairs": 0, "obstacle": 0}
         self._trans_local: np.ndarray | None = None
         self._wire_gid_owned = np.zeros(0, dtype=np.int64)
         self.use_predictor = bool(predictor)
@@ -205,6 +224,8 @@ class DeviceSystem:
         Returns:
             The factor (at most 1) the solver applies to ``y``.
         """
+        if self.translation_cap in ("pairs", "closing"):
+            return self._pair_update_scale(y)
         body = self.wires
         own = body.n_owned_nodes
         if self._trans_local is None:
@@ -219,12 +240,51 @@ class DeviceSystem:
         cap, free_cap = self.max_translation_update_mm, self.free_translation_update_mm
         if free_cap > cap:
             near = self.contact.nodes_near_contact()[self._wire_gid_owned]
-            m = np.array([d[near].max(initial=0.0), d[~near].max(initial=0.0)])
+            d_free = d[~near]
+            if self.translation_cap == "clearance" and len(d_free):
+                # a free vertex may move half its clearance (two bodies closing from both sides meet no sooner)
+                room = 0.5 * self.contact.clearance(self._wire_gid_owned[~near], reach_mm=CLEARANCE_REACH_MM)
+                d_free = d_free * free_cap / np.maximum(room, free_cap)
+            m = np.array([d[near].max(initial=0.0), d_free.max(initial=0.0)])
             self.comm.Allreduce(MPI.IN_PLACE, m, op=MPI.MAX)
             m_near, m_free = float(m[0]), float(m[1])
-            return min(1.0, cap / m_near if m_near > 0 else 1.0, free_cap / m_free if m_free > 0 else 1.0)
+            f = min(1.0, cap / m_near if m_near > 0 else 1.0, free_cap / m_free if m_free > 0 else 1.0)
+            if f < 1.0:
+                self.cap_binding["near" if m_near / cap >= m_free / free_cap else "free"] += 1
+            return f
         m = self.comm.allreduce(float(d.max(initial=0.0)), op=MPI.MAX)
         return 1.0 if m <= cap else cap / m
+
+    def _pair_update_scale(self, y: Any) -> float:
+        """:meth:`update_scale` of ``translation_cap="pairs"`` (collective)."""
+        c = self.contact
+        if self._cap_dofs is None:
+            lo, hi = y.getOwnershipRange()
+            d = c.node_dofs
+            mine = np.flatnonzero((d[:, 0] >= lo) & (d[:, 0] < hi))
+            self._cap_dofs = (mine, (d[mine] - lo).astype(np.int64))
+        mine, local = self._cap_dofs
+        a = y.getArray(readonly=True)
+        dx = np.zeros((c.n_nodes, 3))
+        dx[mine] = a[local]
+        self.comm.Allreduce(MPI.IN_PLACE, dx, op=MPI.SUM)
+        on_obstacle = c.obstacle_contact_nodes()
+        closing = self.translation_cap == "closing"
+        normals = None
+        if closing and len(on_obstacle) and c.obstacles:
+            found = [o.signed_distance(c.x[on_obstacle]) for o in c.obstacles]
+            nearest = np.argmin(np.stack([d for d, _ in found]), axis=0)
+            normals = np.stack([n for _, n in found])[nearest, np.arange(len(on_obstacle))]
+        limits = pair_update_limits(dx, c.candidate_node_pairs(), on_obstacle,
+                                    positions=c.x if closing else None, obstacle_normals=normals)
+        self.comm.Allreduce(MPI.IN_PLACE, limits, op=MPI.MAX)
+        cap, free_cap = self.max_translation_update_mm, max(self.free_translation_update_mm,
+                                                            self.max_translation_update_mm)
+        f = pair_update_factor(limits, cap_mm=cap, free_cap_mm=free_cap)
+        if f < 1.0:
+            ratios = limits / np.array([cap, cap, free_cap])
+            self.cap_binding[("pairs", "obstacle", "free")[int(np.argmax(ratios))]] += 1
+        return f
 
     def release_hub(self, *, t: float | None = None, fade_time_s: float = 0.0) -> None:
         """Remove the pusher's condition on the hub (final pole release); rebuilds the solver.
@@ -276,6 +336,7 @@ class DeviceSystem:
         snap = self.contact.snapshot()
         self.solver.destroy()
         self._trans_local = None
+        self._cap_dofs = None
         self.solver = self._make_solver()  # re-attaches the contact (new Dirichlet set)
         self.contact.restore(snap)
 
@@ -635,6 +696,53 @@ class DeviceSystem:
     def destroy(self) -> None:
         """Free the PETSc objects of the solver."""
         self.solver.destroy()
+
+
+def pair_update_limits(dx: np.ndarray, pair_keys: np.ndarray, obstacle_nodes: np.ndarray, *,
+                       positions: np.ndarray | None = None, obstacle_normals: np.ndarray | None = None) -> np.ndarray:
+    """The three translations a ``"pairs"`` or ``"closing"`` cap bounds, for one Newton update (this rank's pairs).
+
+    Args:
+        dx: ``(n_nodes, 3)`` the update's translation of every contact node (mm).
+        pair_keys: Candidate node pairs as keys ``i * n_nodes + j``.
+        obstacle_nodes: Nodes touching a rigid obstacle (the catheter).
+        positions: ``(n_nodes, 3)`` the nodes' current positions: then only the *closing* of each pair counts
+            (the relative translation along the line joining its nodes, towards each other; sliding and
+            separating are free); ``None``: the whole relative translation.
+        obstacle_normals: ``(len(obstacle_nodes), 3)`` the obstacle's normals there (towards the free side):
+            then only an obstacle node's translation towards the obstacle counts; ``None``: all of it.
+
+    Returns:
+        ``[largest relative translation (or closing) within a pair, largest translation of an obstacle node,
+        largest translation of any node]`` (mm).
+    """
+    n = len(dx)
+    moved = np.linalg.norm(dx, axis=1)
+    i, j = pair_keys // n, pair_keys % n
+    rel = dx[i] - dx[j]
+    if positions is None:
+        worst = np.linalg.norm(rel, axis=1).max(initial=0.0)
+    else:
+        e = positions[i] - positions[j]
+        d = np.linalg.norm(e, axis=1)
+        ok = d > 0
+        closing = -np.einsum("ij,ij->i", e[ok], rel[ok]) / d[ok]
+        worst = max(0.0, float(closing.max(initial=0.0)))
+    if obstacle_normals is None:
+        on_obstacle = moved[obstacle_nodes].max(initial=0.0)
+    else:
+        toward = -np.einsum("ij,ij->i", obstacle_normals, dx[obstacle_nodes])
+        on_obstacle = max(0.0, float(toward.max(initial=0.0)))
+    return np.array([worst, on_obstacle, moved.max(initial=0.0)])
+
+
+def pair_update_factor(limits: np.ndarray, *, cap_mm: float, free_cap_mm: float) -> float:
+    """The factor (at most 1) that keeps :func:`pair_update_limits`'s three values below ``cap, cap, free_cap``."""
+    f = 1.0
+    for v, limit in zip(limits, (cap_mm, cap_mm, free_cap_mm)):
+        if v > limit:
+            f = min(f, limit / v)
+    return f
 
 
 def finite_or_nan(v: float) -> float:
