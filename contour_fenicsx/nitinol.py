@@ -17,11 +17,13 @@ compression starts transforming at ``sigma_s_L_c`` (paper: 500 MPa against
 * reverse (martensite -> austenite), while ``sigma_f_U < F < sigma_s_U`` and
   ``F`` decreases: ``dxi = xi dF / (F - sigma_f_U)``.
 
-The discrete update is a scalar equation in ``xi`` solved by safeguarded
-bisection per fibre; the tangent ``dsigma/deps`` is its consistent
-derivative (central difference of the discrete update with the history
-frozen). All kernels are Numba functions over flat arrays; the classes below
-hold the history and the parameters.
+The discrete update is a scalar equation in ``xi`` solved per fibre by
+Newton's method safeguarded by bisection (:func:`_return_map`, a few
+iterations to round-off); the tangent ``dsigma/deps`` is its consistent
+derivative with the history frozen, by implicit differentiation of that
+equation for the wire sections and by a central difference of the update for
+single fibres (:class:`SuperelasticFibres`). All kernels are Numba functions
+over flat arrays; the classes below hold the history and the parameters.
 
 A wire section (a disc of diameter ``d``) is integrated with fibres at polar
 Gauss points; the axial strain of a fibre at section coordinates (y, z) is
@@ -68,8 +70,18 @@ def _effective(sig, s, P):
 
 
 @numba.njit(cache=True)
-def _update_fibre(eps, xi_n, s_n, sig_n, P):
-    """Return (sigma, xi, s, sigma) at strain ``eps`` from the committed (xi_n, s_n, sigma_n)."""
+def _return_map(eps, xi_n, s_n, sig_n, P):
+    """Return (sigma, xi, s, dsigma/deps) at strain ``eps`` from the committed (xi_n, s_n, sigma_n).
+
+    The backward-Euler update of the kinetic rules is the scalar equation
+    ``g(xi) = xi - target(F(xi)) = 0`` on the bracket of the active
+    transformation, ``g`` increasing in ``xi`` (``target`` is clamped to the
+    bracket where ``F`` leaves the transformation band). It is solved by
+    Newton's method safeguarded by bisection on the bracket (a few iterations
+    to round-off). ``dsigma/deps`` is the derivative of this discrete update
+    with the history frozen (implicit differentiation of ``g``; the elastic
+    modulus ``E(xi)`` where the transformation is inactive or clamped).
+    """
     s = s_n
     if xi_n <= 0.0:
         # no martensite: the sense follows the strain
@@ -78,6 +90,7 @@ def _update_fibre(eps, xi_n, s_n, sig_n, P):
     sig = _stress(eps, xi_n, s, P)
     F = _effective(sig, s, P)
     ssl, sfl, ssu, sfu = P[_P_SSL], P[_P_SFL], P[_P_SSU], P[_P_SFU]
+    EA, dE, et = P[_P_EA], P[_P_EM] - P[_P_EA], P[_P_ETR]
     # which transformation can be active
     mode = 0
     if F > F_n and F > ssl and xi_n < 1.0:
@@ -85,17 +98,20 @@ def _update_fibre(eps, xi_n, s_n, sig_n, P):
     elif F < F_n and F < ssu and xi_n > 0.0:
         mode = -1
     if mode == 0:
-        return sig, xi_n, s, sig
+        return sig, xi_n, s, EA + xi_n * dE
+    k = 1.0 if s >= 0.0 else -P[_P_CSCALE]  # dF/dsigma
     if mode == 1:
         Fs = F_n if F_n > ssl else ssl
         lo, hi = xi_n, 1.0
+        slope = (xi_n - 1.0) / (Fs - sfl)  # dtarget/dF inside the band
     else:
         Fs = F_n if F_n < ssu else ssu
         lo, hi = 0.0, xi_n
-    # g(xi) = xi - kinetic(F(xi)); bisection on [lo, hi]
-    for _ in range(80):
-        xi = 0.5 * (lo + hi)
-        Fx = _effective(_stress(eps, xi, s, P), s, P)
+        slope = xi_n / (Fs - sfu)
+    xi = lo if mode == 1 else hi
+    for _ in range(100):
+        Fx = k * _stress(eps, xi, s, P)
+        inside = False
         if mode == 1:
             if Fx >= sfl:
                 target = 1.0
@@ -103,6 +119,7 @@ def _update_fibre(eps, xi_n, s_n, sig_n, P):
                 target = xi_n
             else:
                 target = (xi_n * (Fx - sfl) - (Fx - Fs)) / (Fs - sfl)
+                inside = True
         else:
             if Fx <= sfu:
                 target = 0.0
@@ -110,26 +127,44 @@ def _update_fibre(eps, xi_n, s_n, sig_n, P):
                 target = xi_n
             else:
                 target = xi_n * (Fx - sfu) / (Fs - sfu)
+                inside = True
         g = xi - target
-        if mode == 1:
-            # increasing xi lowers the stress, so g increases with xi
-            if g > 0.0:
-                hi = xi
-            else:
-                lo = xi
+        if g > 0.0:
+            hi = xi
+        elif g < 0.0:
+            lo = xi
         else:
-            if g < 0.0:
-                lo = xi
-            else:
-                hi = xi
-        if hi - lo < 1e-14:
             break
-    xi = 0.5 * (lo + hi)
+        dg = 1.0
+        if inside:
+            dg -= slope * k * (dE * (eps - et * xi * s) - (EA + xi * dE) * et * s)
+        step = g / dg if dg > 0.0 else 0.0
+        x_new = xi - step
+        if not (lo < x_new < hi) or dg <= 0.0:
+            x_new = 0.5 * (lo + hi)
+        if abs(x_new - xi) < 1e-15 or hi - lo < 1e-14:
+            xi = x_new
+            break
+        xi = x_new
     if xi < 1e-12:
         xi = 0.0
     elif xi > 1.0 - 1e-12:
         xi = 1.0
     sig = _stress(eps, xi, s, P)
+    E = EA + xi * dE
+    Fx = k * sig
+    inside = (Fs < Fx < sfl) if mode == 1 else (sfu < Fx < Fs)
+    if not inside:
+        return sig, xi, s, E
+    dsig_dxi = dE * (eps - et * xi * s) - E * et * s
+    dxi_deps = slope * k * E / (1.0 - slope * k * dsig_dxi)
+    return sig, xi, s, E + dsig_dxi * dxi_deps
+
+
+@numba.njit(cache=True)
+def _update_fibre(eps, xi_n, s_n, sig_n, P):
+    """Return (sigma, xi, s, sigma) at strain ``eps`` from the committed (xi_n, s_n, sigma_n)."""
+    sig, xi, s, _ = _return_map(eps, xi_n, s_n, sig_n, P)
     return sig, xi, s, sig
 
 
@@ -157,42 +192,36 @@ def _update_sections(strain, fy, fz, fw, xi_n, s_n, sig_n, P, stress, tangent, x
         N = 0.0
         M2 = 0.0
         M3 = 0.0
-        C = np.zeros((3, 3))
+        c00 = c01 = c02 = c11 = c12 = c22 = 0.0
         for j in range(k):
             y = fy[j]
             z = fz[j]
             w = fw[j]
             e = strain[q, 0] + z * strain[q, 1] - y * strain[q, 2]
             idx = q * k + j
-            a, b, c, d = _update_fibre(e, xi_n[idx], s_n[idx], sig_n[idx], P)
+            a, b, c, Et = _return_map(e, xi_n[idx], s_n[idx], sig_n[idx], P)
             xi[idx] = b
             s[idx] = c
-            sig_out[idx] = d
-            h = 1e-9 + 1e-7 * abs(e)
-            sp = _update_fibre(e + h, xi_n[idx], s_n[idx], sig_n[idx], P)[0]
-            sm = _update_fibre(e - h, xi_n[idx], s_n[idx], sig_n[idx], P)[0]
-            Et = (sp - sm) / (2.0 * h)
+            sig_out[idx] = a
             N += w * a
             M2 += w * a * z
             M3 -= w * a * y
-            g0 = 1.0
-            g1 = z
-            g2 = -y
-            C[0, 0] += w * Et * g0 * g0
-            C[0, 1] += w * Et * g0 * g1
-            C[0, 2] += w * Et * g0 * g2
-            C[1, 1] += w * Et * g1 * g1
-            C[1, 2] += w * Et * g1 * g2
-            C[2, 2] += w * Et * g2 * g2
-        C[1, 0] = C[0, 1]
-        C[2, 0] = C[0, 2]
-        C[2, 1] = C[1, 2]
+            wE = w * Et
+            c00 += wE
+            c01 += wE * z
+            c02 += wE * -y
+            c11 += wE * z * z
+            c12 += wE * z * -y
+            c22 += wE * -y * -y
         stress[q, 0] = N
         stress[q, 1] = M2
         stress[q, 2] = M3
-        for a_ in range(3):
-            for b_ in range(3):
-                tangent[q, a_, b_] = C[a_, b_]
+        tangent[q, 0, 0] = c00
+        tangent[q, 0, 1] = tangent[q, 1, 0] = c01
+        tangent[q, 0, 2] = tangent[q, 2, 0] = c02
+        tangent[q, 1, 1] = c11
+        tangent[q, 1, 2] = tangent[q, 2, 1] = c12
+        tangent[q, 2, 2] = c22
 
 
 class _FibreHistory:

@@ -70,7 +70,9 @@ class RayleighDamping:
     """Rayleigh damping ``C = alpha M + beta K`` (the paper's damped ``d1`` cases).
 
     ``alpha_per_s`` multiplies the translational and rotational mass,
-    ``beta_s`` the section stiffness acting on Newmark-consistent strain rates.
+    ``beta_s`` the section's elastic stiffness acting on Newmark-consistent
+    strain rates (also under an inelastic section law, which replaces the
+    stiffness of the strain energy by its tangent but not that of the damping).
     """
 
     alpha_per_s: float = 0.0

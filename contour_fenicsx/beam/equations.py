@@ -73,7 +73,11 @@ class BeamEquations(BeamLoading):
         Kd = newmark_velocity(Kdd, rf["Kdot_n"], rf["Kddot_n"], self._dt, p.gamma)
         dG = ufl.derivative(G, w, v)
         dK = ufl.derivative(K, w, v)
-        F += fb.strain_rate_damping_work(self._beta_R, self.C_N, self.C_M, Gd, Kd, dG, dK) * self.dx
+        # stiffness-proportional damping with the section's elastic stiffness (constant): an inelastic law that
+        # replaces C_N, C_M by its tangent (superelastic wires) leaves the damping operator, and so the consistency
+        # of the Jacobian, as it is; for an elastic section it is the same stiffness
+        C_N0, C_M0 = ufl.as_vector(self._C_N_const), ufl.as_vector(self._C_M_const)
+        F += fb.strain_rate_damping_work(self._beta_R, C_N0, C_M0, Gd, Kd, dG, dK) * self.dx
         self._dyn_exprs = {"inertia": flatten(LamM, A, W), "rates": flatten(G, Gd, Gdd, Kd, Kdd), "vel": vel}
         return F
 

@@ -87,6 +87,9 @@ class SuperelasticWires:
         G, K, _ = model.strains()
         self._strain_expr = Qref.expression(flatten(G, K))
         self._fraction = QuadratureField(mesh, q, (), "martensite_fraction")
+        #: The layout of the fibre histories as data (:meth:`state_arrays`): one value per fibre and point.
+        self._fibres = QuadratureField(mesh, q, (len(self.sections.fw),), "fibre_history")
+        self._prepared: np.ndarray | None = None  # the section strains the fields were last updated at
         model.add_constitutive_hook(self)
 
     # -- Contribution protocol (fields only) -------------------------------------------
@@ -104,9 +107,18 @@ class SuperelasticWires:
         """No Jacobian entries (the fields enter the forms)."""
 
     def prepare(self) -> None:
-        """Update tangent and inelastic strains from the current iterate."""
+        """Update tangent and inelastic strains from the current iterate.
+
+        The solver prepares its contributions before the residual and again
+        before the Jacobian of the same iterate: when the section strains are
+        those of the last update (and neither :meth:`commit` nor
+        :meth:`restore` came between), the fields are already set.
+        """
         e = self.model.Lambda_n.evaluate(self._strain_expr).reshape(self.n_cells, self.n_points, 6)
         sec = np.stack([e[..., 0], e[..., 4], e[..., 5]], axis=-1).reshape(-1, 3)
+        if self._prepared is not None and np.array_equal(sec, self._prepared):
+            return
+        self._prepared = None
         resp = self.sections.evaluate(sec)
         C = resp.tangent.copy()
         d = np.einsum("qii->qi", C)
@@ -128,12 +140,14 @@ class SuperelasticWires:
         Kp[:, 1:] = p[:, 1:]
         self.model.Gamma_p.assign(Gp.reshape(self.n_cells, self.n_points, 3))
         self.model.K_p.assign(Kp.reshape(self.n_cells, self.n_points, 3))
+        self._prepared = sec
 
     # -- history ----------------------------------------------------------------------
     def commit(self) -> None:
         """Advance the fibre history to the current (converged) state."""
         self.prepare()
         self.sections.commit()
+        self._prepared = None  # (the history changed)
         self._fraction.assign(self.sections.martensite_fraction().reshape(self.n_cells, self.n_points))
 
     def snapshot(self) -> tuple[Any, np.ndarray, list[np.ndarray]]:
@@ -144,6 +158,7 @@ class SuperelasticWires:
     def restore(self, snap: tuple[Any, np.ndarray, list[np.ndarray]]) -> None:
         """Return to a snapshot."""
         hist, frac, tangents = snap
+        self._prepared = None
         self.sections.restore(hist)
         self._fraction.function.x.array[:] = frac
         for f, arr in zip((self.C_N, self.C_M, self.C_NM), tangents):
@@ -152,6 +167,45 @@ class SuperelasticWires:
     def martensite_fraction(self) -> np.ndarray:
         """Committed area-averaged martensite fraction, ``(cells, points)``."""
         return self.sections.martensite_fraction().reshape(self.n_cells, self.n_points)
+
+    def fibre_martensite_fraction(self) -> np.ndarray:
+        """Committed martensite fraction of every fibre, ``(cells, points, fibres)``."""
+        return self.sections.xi.reshape(self.n_cells, self.n_points, -1).copy()
+
+    # -- the committed state as data (checkpoints) ---------------------------------------
+    def state_fields(self) -> dict[str, QuadratureField]:
+        """The quadrature field whose function layout each array of :meth:`state_arrays` has.
+
+        ``fibre_xi``, ``fibre_sense``, ``fibre_sigma``: the fibre histories (martensite fraction, sense of
+        the transformation, stress), one value per fibre at each point; ``C_N``, ``C_M``, ``C_NM``: the
+        section tangent of the committed state; ``martensite_fraction``: its area average. Keyed by the
+        fields' dofs (cell, point, component), the arrays restore on any partition.
+        """
+        f = self._fibres
+        return {"fibre_xi": f, "fibre_sense": f, "fibre_sigma": f, "C_N": self.C_N, "C_M": self.C_M,
+                "C_NM": self.C_NM, "martensite_fraction": self._fraction}
+
+    def state_arrays(self, snap: tuple[Any, np.ndarray, list[np.ndarray]] | None = None) -> dict[str, np.ndarray]:
+        """A :meth:`snapshot` (default: the committed state) as flat arrays in the layouts of :meth:`state_fields`."""
+        hist, frac, tangents = self.snapshot() if snap is None else snap
+        f = self._fibres
+        out: dict[str, np.ndarray] = {}
+        for name, h in zip(("fibre_xi", "fibre_sense", "fibre_sigma"), hist):
+            a = np.zeros_like(f.function.x.array)
+            a.reshape(-1, f.size)[f.dofs] = np.asarray(h).reshape(len(f.cells), f.n_points, f.size)
+            out[name] = a
+        for name, t in zip(("C_N", "C_M", "C_NM"), tangents):
+            out[name] = np.array(t, copy=True)
+        out["martensite_fraction"] = np.array(frac, copy=True)
+        return out
+
+    def snapshot_from_arrays(self, arrays: dict[str, np.ndarray]) -> tuple[Any, np.ndarray, list[np.ndarray]]:
+        """The :meth:`snapshot` of :meth:`state_arrays` ``arrays`` (every local entry given, ghosts included)."""
+        f = self._fibres
+        hist = tuple(np.asarray(arrays[n], dtype=float).reshape(-1, f.size)[f.dofs].reshape(-1).copy()
+                     for n in ("fibre_xi", "fibre_sense", "fibre_sigma"))
+        return (hist, np.asarray(arrays["martensite_fraction"], dtype=float).copy(),
+                [np.asarray(arrays[n], dtype=float).copy() for n in ("C_N", "C_M", "C_NM")])
 
     @property
     def martensite_field(self) -> dolfinx.fem.Function:

@@ -205,14 +205,30 @@ def save_beam_state(path: str | Path, beam: Any, *, meta: dict) -> None:
         if k in _NODAL or k == "Q_nodes":
             continue
         cell_fields[k] = (beam.mesh, _quadrature_rows(beam, k, v)[:nc])
+    for i, hook in enumerate(_state_hooks(beam)):  # the wires' material history (superelastic fibres)
+        fields = hook.state_fields()
+        for k, v in hook.state_arrays().items():
+            qf = fields[k]
+            cell_fields[f"hook{i}.{k}"] = (beam.mesh, v.reshape(-1, qf.size)[qf.dofs].reshape(len(qf.cells), -1)[:nc])
     save_checkpoint(path, beam.comm, vertex_fields=vertex_fields, cell_fields=cell_fields, meta=meta)
+
+
+def _state_hooks(beam: Any) -> list[Any]:
+    """The beam's constitutive hooks, each able to give its committed state as data (``state_arrays``)."""
+    hooks = list(beam.contributions())
+    for h in hooks:
+        if not hasattr(h, "state_arrays"):
+            raise InputError(f"the beam's constitutive hook {type(h).__name__} cannot save its state "
+                             "(no state_arrays)")
+    return hooks
 
 
 def load_beam_state(path: str | Path, beam: Any, *, rotation: np.ndarray | None = None) -> dict:
     """Load a :func:`save_beam_state` file into ``beam`` (collective), optionally rotated rigidly.
 
     Spatial vectors become ``Q v``, triads ``Q Lambda``, nodal rotations
-    ``Q R Q^T``; material strains and rates are unchanged.
+    ``Q R Q^T``; material strains and rates and the history of the wires'
+    material law (superelastic fibres) are unchanged.
 
     Args:
         path: The ``.npz`` file.
@@ -228,8 +244,10 @@ def load_beam_state(path: str | Path, beam: Any, *, rotation: np.ndarray | None 
     vfs = {k: _nodal_function(beam, k, 6) for k in _NODAL if k in cur}
     vfs["Q_nodes"] = _nodal_function(beam, "Q_nodes", 9)
     cell_names = [k for k in cur if k not in _NODAL and k != "Q_nodes"]
+    hooks = _state_hooks(beam)
+    hook_names = [f"hook{i}.{k}" for i, h in enumerate(hooks) for k in h.state_fields()]
     meta, cells, _ = load_checkpoint(path, beam.comm, vertex_fields=vfs,
-                                     cell_fields={k: beam.mesh for k in cell_names})
+                                     cell_fields={k: beam.mesh for k in cell_names + hook_names})
     for k in _NODAL:  # ghosts were filled by scatter_forward inside load_checkpoint
         if k not in vfs:
             continue
@@ -247,13 +265,24 @@ def load_beam_state(path: str | Path, beam: Any, *, rotation: np.ndarray | None 
             rows = Q @ rows
         flat = cur[k].reshape(-1, qf.size)
         flat[qf.dofs[:nc]] = rows.reshape(nc, qf.n_points, qf.size)
+    for i, hook in enumerate(hooks):
+        arrays = {}
+        for k, qf in hook.state_fields().items():
+            f = qf.function
+            f.x.array[:] = 0.0
+            f.x.array.reshape(-1, qf.size)[qf.dofs[:nc]] = np.asarray(cells[f"hook{i}.{k}"]).reshape(
+                nc, qf.n_points, qf.size)
+            f.x.scatter_forward()  # the ghost cells' values from their owners
+            arrays[k] = f.x.array.copy()
+        snap.hooks[i] = hook.snapshot_from_arrays(arrays)
     beam.restore(snap)
     for k in cell_names:
         beam_quadrature_field(beam, k).function.x.scatter_forward()
     return meta
 
 
-def read_crimped_state_meta(path: Path, comm: Any, *, braid: dict, catheter_radius_mm: float) -> dict:
+def read_crimped_state_meta(path: Path, comm: Any, *, braid: dict, catheter_radius_mm: float,
+                            wire_material: str | None = None) -> dict:
     """The crimped-state file's metadata (rank 0 reads, all get it), checked against the braid and catheter.
 
     Args:
@@ -261,6 +290,8 @@ def read_crimped_state_meta(path: Path, comm: Any, *, braid: dict, catheter_radi
         comm: Communicator.
         braid: The run's ``BraidParameters.as_dict()``.
         catheter_radius_mm: The run's catheter lumen radius.
+        wire_material: The run's wire material (``None``: not checked); a file without one was crimped with
+            elastic wires (before the superelastic ones).
 
     Returns:
         The metadata (crimp length, hub, axis, time, records).
@@ -281,4 +312,8 @@ def read_crimped_state_meta(path: Path, comm: Any, *, braid: dict, catheter_radi
     if abs(float(meta.get("catheter_radius_mm", catheter_radius_mm)) - catheter_radius_mm) > 1e-9:
         raise InputError(f"crimped state {path} was crimped into a {meta['catheter_radius_mm']} mm lumen, this run "
                          f"uses {catheter_radius_mm} mm; crimp again or use the matching preset")
+    crimped_with = str(meta.get("wire_material", "elastic"))
+    if wire_material is not None and crimped_with != wire_material:
+        raise InputError(f"crimped state {path} was crimped with {crimped_with} wires, this run has {wire_material} "
+                         f"ones; crimp again or use --set wire_material={crimped_with}")
     return meta

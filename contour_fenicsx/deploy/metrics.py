@@ -10,6 +10,10 @@ median, largest), so that a rim the device does not touch says how far off
 the wires are. ``eta_cov_point`` and ``rim_point_gap_mm`` are the same with the
 stricter point criterion (a wire within the tolerance of the rim point
 itself), for comparison with earlier results.
+
+The wires' figures (``wire_material``, ``max_martensite_fraction``,
+``max_wire_strain`` with where they are, and their peaks over the history,
+``wire_peaks``) are those of :meth:`~contour_fenicsx.deploy.wire_material.WireMonitor.metrics`.
 """
 
 from __future__ import annotations
@@ -181,4 +185,6 @@ def deployment_metrics(dep: Any) -> dict:
         "preset": dep.p.preset,
         "friction": dep.p.friction,
         "release_height_mm": dep.p.release_height_mm,
+        # the wires' material: the largest martensite fraction and surface strain, where, and their peaks
+        **dep.wire_monitor.metrics(neck_center=centre, neck_normal=n, history=dep.history),
     }

@@ -40,6 +40,8 @@ PRESET_NAMES = ("quick", "standard", "full")
 LINE_SEARCHES = ("basic", "bt", "l2", "cp")
 #: What the Newton translation cap bounds (docs/deploy.md, "Safeguards of the Newton solves").
 TRANSLATION_CAPS = ("vertex", "pairs", "closing", "clearance")
+#: The wires' material law (docs/nitinol.md): the paper's superelastic Nitinol, or its austenite's elastic constants.
+WIRE_MATERIALS = ("superelastic", "elastic")
 #: Wires per layer of the paper's device, whose crossing spacing sets the coarsest mesh accepted.
 PAPER_WIRES_PER_LAYER = 72
 #: Longest element accepted, in units of the longest crossing interval along a wire of the paper's braid.
@@ -149,6 +151,7 @@ FIELD_RANGES: dict[str, FieldRange] = {
     "friction": _name("a friction case", FRICTION_CASES),
     "early_mu": _number("a friction coefficient", zero=True),
     "wall_edge_length_mm": FieldRange("number", "a length", "mm", lo=0.05, hi=2.0, optional=True),
+    "wire_material": _name("a wire material", WIRE_MATERIALS),
     "rayleigh_alpha_per_s": _number("a damping rate", "1/s"),
     "rayleigh_beta_s": _time(zero=True),
     "d1_damping_factor": _number("a factor"),
@@ -234,6 +237,8 @@ class DeploymentParameters:
         early_mu: Friction coefficient of every pair in the crimp, approach and blooming [>= 0].
         wall_edge_length_mm: Wall mesh edge length of a bundled case (``None``: the case's own mesh)
             [None or [0.05, 2] mm].
+        wire_material: The wires' law: the paper's superelastic Nitinol (Auricchio-type, its material table), or
+            linear elastic with the austenite's constants [{superelastic elastic}].
         rayleigh_alpha_per_s: Device mass-proportional damping, 1/s (the viscous regularization of the release)
             [> 0 1/s].
         rayleigh_beta_s: Device stiffness-proportional damping, s [>= 0 s].
@@ -302,6 +307,7 @@ class DeploymentParameters:
     friction: str = "p1"
     early_mu: float = 0.05
     wall_edge_length_mm: float | None = None
+    wire_material: str = "superelastic"
     rayleigh_alpha_per_s: float = 2.0e6
     rayleigh_beta_s: float = 0.01
     d1_damping_factor: float = 3.0

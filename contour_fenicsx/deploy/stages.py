@@ -49,6 +49,7 @@ from contour_fenicsx.deploy.options import contact_laws, contact_options, solver
 from contour_fenicsx.deploy.protocol import DeploymentParameters
 from contour_fenicsx.deploy.resume import CheckpointedRun, StageRecord
 from contour_fenicsx.deploy.system import DeviceSystem, StepInfo
+from contour_fenicsx.deploy.wire_material import WireMonitor, attach_wire_material
 from contour_fenicsx.errors import ConvergenceError
 from contour_fenicsx.meshes.braid import BraidParameters, RigidTransform, build_braid_mesh
 from contour_fenicsx.progress import StageProgress
@@ -118,8 +119,11 @@ class Schedule:
 def device_beam(params: DeploymentParameters, bm: Any, *, wire_diameter_mm: float) -> BeamModel:
     """The wire model of a deployment on a (merged-hub) braid mesh: dynamic, with the device damping.
 
+    The wires' material is ``params.wire_material``
+    (:func:`~contour_fenicsx.deploy.wire_material.attach_wire_material`: superelastic Nitinol by default).
+
     Args:
-        params: The deployment parameters (Rayleigh damping).
+        params: The deployment parameters (Rayleigh damping, wire material).
         bm: The braid mesh (``build_braid_mesh(..., merge_hub=True)``).
         wire_diameter_mm: The wire diameter.
 
@@ -132,6 +136,7 @@ def device_beam(params: DeploymentParameters, bm: Any, *, wire_diameter_mm: floa
                      damping=RayleighDamping(alpha_per_s=params.rayleigh_alpha_per_s, beta_s=params.rayleigh_beta_s),
                      max_rotation_increment=0.5,
                      prefix="deploy_beam_")
+    attach_wire_material(beam, params.wire_material, wire_diameter_mm=wire_diameter_mm)
     beam.set_mode("dynamic")
     return beam
 
@@ -152,12 +157,17 @@ class StagePhysics(CheckpointedRun):
     hub_release_point: np.ndarray | None
     crimp_length_mm: float
     braid: Any
+    #: The wires' martensite fraction and strain (built with the beam, :meth:`_beam`).
+    wire_monitor: WireMonitor
     #: The progress of the stage under way (:meth:`_stage_progress`).
     _progress: StageProgress | None = None
 
     # ------------------------------------------------------------------ building
     def _beam(self, bm: Any) -> BeamModel:
-        return device_beam(self.p, bm, wire_diameter_mm=self.braid_params.wire_diameter_mm)
+        beam = device_beam(self.p, bm, wire_diameter_mm=self.braid_params.wire_diameter_mm)
+        self.wire_monitor = WireMonitor(beam, wire_tags=bm.wire_tags, vertex_tags=bm.vertex_tags, centre=bm.centre,
+                                        axis=bm.axis, wire_radius_mm=self.r_wire)
+        return beam
 
     def _device_system(self, beam: BeamModel, bm: Any, *, catheter: CatheterLumen, wall: Any,
                        hub_path: Callable[[float], np.ndarray], catheter_path: Callable[[float], tuple],
@@ -287,7 +297,8 @@ class StagePhysics(CheckpointedRun):
                 "dt_s": info.dt, "residual_N": info.residual_N, "wall_contact_force_N": info.wall_contact_force_N,
                 "active_wire_wire": info.active_by_type.get(WIRE_WIRE, 0),
                 "active_wire_wall": info.active_by_type.get(WIRE_WALL, 0),
-                "active_wire_catheter": info.active_by_type.get(WIRE_CATHETER, 0)}
+                "active_wire_catheter": info.active_by_type.get(WIRE_CATHETER, 0),
+                **self.wire_monitor.maxima()}
 
     # ------------------------------------------------------------------ stages
     def crimp(self, path: Path | None) -> dict:
@@ -361,6 +372,7 @@ class StagePhysics(CheckpointedRun):
         meta = {"stage": "crimp", "t": self.t, "crimp_length_mm": self.crimp_length_mm,
                 "braid": self.braid_params.as_dict(), "catheter_radius_mm": p.catheter_radius_mm,
                 "crimped_shape": target.summary, "hub": hub.tolist(), "axis": d.tolist(),
+                "wire_material": p.wire_material,
                 "records": [r.as_dict() for r in self.records]}
         if path is not None:
             save_beam_state(path, beam, meta=meta)
@@ -391,7 +403,7 @@ class StagePhysics(CheckpointedRun):
         """
         p = self.p
         meta = read_crimped_state_meta(crimped, self.comm, braid=self.braid_params.as_dict(),
-                                       catheter_radius_mm=p.catheter_radius_mm)
+                                       catheter_radius_mm=p.catheter_radius_mm, wire_material=p.wire_material)
         bm = build_braid_mesh(self.braid_params, comm=self.comm, merge_hub=True, with_diagnostics=False)
         hub_b = np.asarray(meta["hub"], float)
         d_b = np.asarray(meta["axis"], float)

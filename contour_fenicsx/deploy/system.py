@@ -201,7 +201,8 @@ class DeviceSystem:
         beam = self.beam
         Fb, Jb = beam.forms(beam.mode)
         opts = self._solver_options or self.default_solver_options()
-        contributions: list[Any] = [self.contact] + ([self.grip] if self.grip is not None else []) + list(self.releases)
+        contributions: list[Any] = (list(beam.contributions()) + [self.contact]  # (the wires' material law first)
+                                    + ([self.grip] if self.grip is not None else []) + list(self.releases))
         if self.wall is None:
             F, u, J, bcs = [Fb], [beam.w], [[Jb]], list(beam.bcs)
         else:

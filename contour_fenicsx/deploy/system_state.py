@@ -1,9 +1,10 @@
 """The coupled system's state as data: what a checkpoint file holds, and its restore on any number of ranks.
 
 :func:`checkpoint_data` turns the committed state of a
-:class:`~contour_fenicsx.deploy.system.DeviceSystem` (its snapshot: beams,
-wall, contact history, activation flags, grip and released conditions, and
-the contact search's own state) into plain arrays keyed by original indices
+:class:`~contour_fenicsx.deploy.system.DeviceSystem` (its snapshot: beams
+with the history of their material law (superelastic fibres), wall, contact
+history, activation flags, grip and released conditions, and the contact
+search's own state) into plain arrays keyed by original indices
 (:func:`~contour_fenicsx.io.checkpoint.dof_keys`: beam dofs, nodes and
 vertices by their input vertex, quadrature data by the original cell, the
 wall's dofs by their input vertices and edges; the contact's by global
@@ -38,7 +39,9 @@ def state_spaces(system: Any) -> dict[str, tuple[np.ndarray, int]]:
 
     ``beam.dofs``: the beam's dofs; ``beam.nodes``: its nodes (dof blocks);
     ``beam.vertices``: its mesh vertices; ``beam.q.NAME``: the dofs of a
-    quadrature field; ``wall.W``, ``wall.Vu``, ``wall.lambda3``: the wall's
+    quadrature field; ``hookI.q.NAME``: those of a quadrature field of the
+    beam's constitutive hook ``I`` (the superelastic fibre histories and
+    section tangents); ``wall.W``, ``wall.Vu``, ``wall.lambda3``: the wall's
     unknown, its displacement space and its thickness stretch.
     """
     beam = system.beam
@@ -49,6 +52,9 @@ def state_spaces(system: Any) -> dict[str, tuple[np.ndarray, int]]:
     for k in beam.snapshot().arrays:
         if k not in _BEAM_NODAL and k != "Q_nodes":
             out[f"beam.q.{k}"] = _space_keys(beam_quadrature_field(beam, k).function.function_space)
+    for i, hook in enumerate(beam.contributions()):
+        for qf in {id(f): f for f in hook.state_fields().values()}.values():
+            out[f"hook{i}.q.{qf.function.name}"] = _space_keys(qf.function.function_space)
     if system.wall is not None:
         out["wall.W"] = _space_keys(system.wall.W)
         out["wall.Vu"] = _space_keys(system.wall.V_u)
@@ -69,8 +75,6 @@ def checkpoint_data(system: Any) -> tuple[dict[str, np.ndarray], dict]:
     Returns:
         (arrays, scalars): the arrays of one file (on rank 0; empty elsewhere) and JSON-friendly scalars.
     """
-    if system.beam.contributions():
-        raise InputError("checkpoints of a beam with constitutive hooks (superelastic wires) are not supported")
     snap = system.snapshot()
     spaces = state_spaces(system)
     fields: dict[str, dict[str, np.ndarray]] = {}
@@ -78,6 +82,11 @@ def checkpoint_data(system: Any) -> tuple[dict[str, np.ndarray], dict]:
         space = "beam.dofs" if k in _BEAM_NODAL else "beam.nodes" if k == "Q_nodes" else f"beam.q.{k}"
         fields.setdefault(space, {})[k] = v.reshape(len(spaces[space][0]), -1)
     fields["beam.vertices"] = {"wall_active": snap["wall_active"]}
+    for i, (hook, hs) in enumerate(zip(system.beam.contributions(), snap["beam"].hooks)):
+        qfs = hook.state_fields()
+        for k, v in hook.state_arrays(hs).items():
+            space = f"hook{i}.q.{qfs[k].function.name}"
+            fields.setdefault(space, {})[k] = v.reshape(len(spaces[space][0]), -1)
     inc = snap["increment"]
     if inc is not None:
         fields["beam.nodes"].update(inc_u=inc["u"], inc_theta=inc["theta"])
@@ -109,7 +118,8 @@ def checkpoint_data(system: Any) -> tuple[dict[str, np.ndarray], dict]:
                "wall": None if ws is None else {"pressure": ws.pressure, "time": ws.time, "mode": ws.mode},
                "grip_active": None if grip is None else bool(grip["active"]),
                "releases": [{"t0": rs["t0"], "weight": rs["weight"]} for rs in snap["releases"]],
-               "obstacles": obstacles, "hub_held": system.hub_held}
+               "obstacles": obstacles, "hub_held": system.hub_held,
+               "beam_hooks": [type(h).__name__ for h in system.beam.contributions()]}
     return g.arrays, scalars
 
 
@@ -128,6 +138,18 @@ def restore_checkpoint_data(system: Any, data: StateArrays, scalars: dict) -> No
             or (scalars["grip_active"] is None) != (system.grip is None):
         raise InputError(f"checkpoint {data.path} belongs to another stage's system (wall, grip or released "
                          "conditions differ); it was written by other code (delete it)")
+    hooks = system.beam.contributions()
+    written = scalars.get("beam_hooks", [])
+    if written != [type(h).__name__ for h in hooks]:
+        raise InputError(f"checkpoint {data.path} was written with other wire material laws "
+                         f"({', '.join(written) or 'elastic'}) than this run's "
+                         f"({', '.join(type(h).__name__ for h in hooks) or 'elastic'}); delete it to start again")
+    hook_snaps = []
+    for i, hook in enumerate(hooks):
+        qfs = hook.state_fields()
+        cur_h = hook.state_arrays()
+        hook_snaps.append(hook.snapshot_from_arrays({k: pick(f"hook{i}.q.{qfs[k].function.name}", k, v)
+                                                     for k, v in cur_h.items()}))
     cur = system.beam.snapshot().arrays
     arrays = {k: pick("beam.dofs" if k in _BEAM_NODAL else "beam.nodes" if k == "Q_nodes" else f"beam.q.{k}",
                       k, v) for k, v in cur.items()}
@@ -164,7 +186,8 @@ def restore_checkpoint_data(system: Any, data: StateArrays, scalars: dict) -> No
              if k.startswith("contact.own.") and k.endswith(":counts")}
     rep = {k[len("contact.rep."):]: v for k, v in data.arrays.items() if k.startswith("contact.rep.")}
     contact, search = system.contact.state_from_parts(rep, parts, scalars["obstacles"])
-    snap = {"beam": BeamSnapshot(t=float(scalars["beam_t"]), arrays=arrays), "wall": wall, "contact": contact,
+    snap = {"beam": BeamSnapshot(t=float(scalars["beam_t"]), arrays=arrays, hooks=hook_snaps), "wall": wall,
+            "contact": contact,
             "wall_active": pick("beam.vertices", "wall_active").ravel().astype(bool), "increment": inc,
             "grip": grip, "releases": releases}
     system.wall_active[:] = snap["wall_active"]

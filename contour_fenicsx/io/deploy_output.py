@@ -20,7 +20,8 @@ from contour_fenicsx.io.results import atomic_write_text
 
 HISTORY_COLUMNS = ("time_s", "stage", "A_contact_mm2", "u_tip_mm", "u_tip_axial_mm", "active_pairs", "kinetic_energy_mJ",
                    "max_penetration_mm", "newton_iterations", "dt_s", "residual_N", "wall_contact_force_N",
-                   "active_wire_wire", "active_wire_wall", "active_wire_catheter", "forced")
+                   "active_wire_wire", "active_wire_wall", "active_wire_catheter", "forced", "max_martensite_fraction",
+                   "max_wire_strain")
 
 
 def history_csv(rows: list[dict]) -> str:

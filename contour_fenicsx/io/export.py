@@ -14,7 +14,10 @@ anatomy's frame:
 * ``device.stl`` / ``device.vtp``: every wire as a closed tube of the wire
   radius with flat end caps (one watertight tube per wire; the tubes
   intersect each other at the crossings, a CFD mesher must union them);
-  the VTP has the cell array ``wire``;
+  the VTP has the cell array ``wire`` and, per point, ``wire_strain`` (the
+  axial strain at the wire's surface) and, with superelastic wires,
+  ``martensite_fraction`` (area average over the section) at the tube's
+  centreline vertex (the largest of its two cells);
 * ``lumen.stl`` / ``lumen.vtp``: the deformed wall closed by flat caps at the
   vessel ends, outward-oriented; per-cell ``tag``: 1 sac wall, 2 parent
   vessel wall, ``100 + k`` the cap of outlet ``k`` (101 is the inlet). The
@@ -46,6 +49,10 @@ from contour_fenicsx.metrics import rim_contact_indicator, rim_gaps, rim_patches
 FINAL_STATE = "final_state.npz"
 EXPORT_DIR = "export"
 FORMATS = ("stl", "vtp", "msh")
+#: What each wire field of the device's VTP is (its README).
+FIELD_DESCRIPTIONS = {"wire_strain": "wire_strain (axial strain magnitude at the wire's surface)",
+                      "martensite_fraction": "martensite_fraction (superelastic Nitinol, area average over the "
+                                             "section, 0 to 1)"}
 
 
 @dataclass
@@ -66,6 +73,8 @@ class SeatState:
         neck_normal: Neck plane normal, into the sac.
         info: Figures for the legends (``eta_cov``, ``g_max_mm``, ...) and the
             anatomy reference (``anatomy_spec``, ``anatomy_edge_length_mm``).
+        wire_fields: Per-vertex values along each wire polyline (same lengths as ``wires``):
+            ``wire_strain``, ``martensite_fraction`` of a deployment (none for a placement).
     """
 
     wires: list[np.ndarray]
@@ -80,6 +89,7 @@ class SeatState:
     neck_center: np.ndarray
     neck_normal: np.ndarray
     info: dict = field(default_factory=dict)
+    wire_fields: dict[str, list[np.ndarray]] = field(default_factory=dict)
 
     @property
     def rim_points(self) -> np.ndarray:
@@ -97,6 +107,7 @@ def save_state(state: SeatState, path: Path) -> None:
     """Write ``state`` as an ``.npz`` file (one process)."""
     lens = np.array([len(w) for w in state.wires], dtype=np.int64)
     olens = np.array([len(v) for _, v in state.outlets], dtype=np.int64)
+    fields = {f"wire_field_{k}": np.concatenate(v) for k, v in state.wire_fields.items()}
     with open(path, "wb") as f:
         np.savez_compressed(
             f, wire_points=np.concatenate(state.wires), wire_lengths=lens, wire_index=state.wire_index,
@@ -105,7 +116,9 @@ def save_state(state: SeatState, path: Path) -> None:
             outlet_lengths=olens,
             outlet_vertices=np.concatenate([v for _, v in state.outlets]) if state.outlets else np.zeros(0, np.int64),
             rim_vertices=state.rim_vertices, rim_covered=state.rim_covered, neck_center=state.neck_center,
-            neck_normal=state.neck_normal, info=np.array(json.dumps(state.info)))
+            neck_normal=state.neck_normal, info=np.array(json.dumps(state.info)),
+            wire_field_names=np.array(sorted(state.wire_fields), dtype=str),
+            **fields)  # type: ignore[arg-type]  # arrays (mypy takes **fields for allow_pickle)
 
 
 def load_state(path: Path) -> SeatState:
@@ -117,7 +130,9 @@ def load_state(path: Path) -> SeatState:
         cut = np.cumsum(z["wire_lengths"])[:-1]
         ocut = np.cumsum(z["outlet_lengths"])[:-1]
         loops = np.split(z["outlet_vertices"], ocut) if len(z["outlet_tags"]) else []
+        names = [str(k) for k in z["wire_field_names"]] if "wire_field_names" in z.files else []
         return SeatState(
+            wire_fields={k: np.split(z[f"wire_field_{k}"], cut) for k in names},
             wires=np.split(z["wire_points"], cut), wire_index=z["wire_index"],
             wire_radius_mm=float(z["wire_radius_mm"]), wall_points=z["wall_points"],
             wall_triangles=z["wall_triangles"], wall_tags=z["wall_tags"],
@@ -133,7 +148,7 @@ def chain_polylines(cells: np.ndarray, cell_wire: np.ndarray, points: np.ndarray
     Args:
         cells: (k, 2) vertex indices of the segments (into ``points``).
         cell_wire: (k,) wire of each segment.
-        points: (n, 3) vertex positions.
+        points: (n, 3) vertex positions (or (n, 3 + m): more columns, e.g. fields, come along).
 
     Returns:
         The polylines (points) and the wire of each; a wire whose segments do
@@ -188,6 +203,8 @@ def state_from_deployment(dep: Any, metrics: dict, *, anatomy_spec: str,
 
     The rim coverage is the metrics' criterion: a rim vertex is covered when
     its wire-wall gap on its triangles is at most ``metrics["rim_contact_tolerance_mm"]``.
+    The wire fields (:attr:`SeatState.wire_fields`) take at each vertex the
+    largest value of its cells (:meth:`~contour_fenicsx.deploy.wire_material.WireMonitor.cell_values`).
 
     Args:
         dep: The :class:`~contour_fenicsx.deploy.driver.Deployment`, after ``run``.
@@ -205,7 +222,10 @@ def state_from_deployment(dep: Any, metrics: dict, *, anatomy_spec: str,
     wire[wt.indices] = wt.values
     keys = np.asarray(beam.vertex_input_index, dtype=np.int64)
     X = _gather_keyed(comm, keys, beam.vertex_positions())
-    cells = comm.gather((keys[c2v], wire[:nc]), root=0)
+    cv = {k: v for k, v in dep.wire_monitor.cell_values().items() if k in ("wire_strain", "martensite_fraction")}
+    names = sorted(cv)
+    vals = np.column_stack([cv[k] for k in names]) if names else np.zeros((nc, 0))
+    cells = comm.gather((keys[c2v], wire[:nc], vals), root=0)
     wall = dep.wall
     wm = wall.mesh
     nv = wm.topology.index_map(0).size_local + wm.topology.index_map(0).num_ghosts
@@ -216,16 +236,21 @@ def state_from_deployment(dep: Any, metrics: dict, *, anatomy_spec: str,
     assert X is not None and W is not None and cells is not None
     c = np.concatenate([p[0] for p in cells])
     cw = np.concatenate([p[1] for p in cells])
+    vf = np.zeros((len(X), len(names)))  # per vertex, the largest value of its cells (the values are >= 0)
+    for j in (0, 1):
+        np.maximum.at(vf, c[:, j], np.concatenate([p[2] for p in cells]))
     an = dep.anatomy
     rv = np.asarray(an.neck.rim_vertices, dtype=np.int64)
     tri = np.asarray(an.triangles, dtype=np.int64)
     patches = [W[tri[t]] for t in rim_patches(tri, rv)]
     gap = rim_gaps(W[rv], X[c[:, 0]], X[c[:, 1]], wire_radius_mm=dep.r_wire,
                    wall_thickness_mm=wall.parameters.thickness_mm, patches=patches)
-    wires, owner = chain_polylines(c, cw, X)
+    lines, owner = chain_polylines(c, cw, np.column_stack([X, vf]))  # (the fields ride along as extra columns)
+    wires = [w[:, :3] for w in lines]
     info = {k: metrics.get(k) for k in ("eta_cov", "g_max_mm", "A_contact_final_mm2", "A_contact_eq_mm2",
                                         "A_neck_eq_mm2", "neck_metal_coverage", "max_penetration_mm",
-                                        "stopped_after", "in_equilibrium", "n_wires", "preset", "friction")}
+                                        "stopped_after", "in_equilibrium", "n_wires", "preset", "friction",
+                                        "wire_material", "max_martensite_fraction", "max_wire_strain")}
     info.update(kind="deployment", anatomy=an.name, anatomy_spec=anatomy_spec, anatomy_edge_length_mm=edge_length_mm,
                 wall_thickness_mm=float(wall.parameters.thickness_mm))
     return SeatState(wires=wires, wire_index=owner, wire_radius_mm=float(dep.r_wire), wall_points=W,
@@ -233,7 +258,7 @@ def state_from_deployment(dep: Any, metrics: dict, *, anatomy_spec: str,
                      outlets=[(int(o.tag), np.asarray(o.vertices, np.int64)) for o in an.outlets],
                      rim_vertices=rv, rim_covered=gap <= float(metrics["rim_contact_tolerance_mm"]),
                      neck_center=np.asarray(an.neck.center, float), neck_normal=np.asarray(an.neck.normal, float),
-                     info=info)
+                     info=info, wire_fields={k: [w[:, 3 + j].copy() for w in lines] for j, k in enumerate(names)})
 
 
 def state_from_placement(placement: Any, anatomy: Any, report: dict, *, wall_thickness_mm: float = 0.5,
@@ -278,8 +303,7 @@ def tube(points: np.ndarray, radius: float, *, n_sides: int = 8) -> tuple[np.nda
         Points (k, 3) and triangles (t, 3).
     """
     p = np.asarray(points, dtype=float)
-    keep = np.r_[True, np.linalg.norm(np.diff(p, axis=0), axis=1) > 1e-9 * max(radius, 1e-12)]
-    p = p[keep]
+    p = p[_distinct(p, radius)]
     if len(p) < 2:
         raise InputError("a tube needs a polyline of at least two distinct points")
     d = np.diff(p, axis=0)
@@ -312,6 +336,22 @@ def tube(points: np.ndarray, radius: float, *, n_sides: int = 8) -> tuple[np.nda
     start = np.stack([np.full(S, N * S), k1, ks], -1)
     end = np.stack([np.full(S, N * S + 1), (N - 1) * S + ks, (N - 1) * S + k1], -1)
     return V, np.concatenate([side, start, end]).astype(np.int64)
+
+
+def _distinct(points: np.ndarray, radius: float) -> np.ndarray:
+    """The points of a polyline that :func:`tube` keeps (coincident consecutive ones dropped)."""
+    return np.r_[True, np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-9 * max(radius, 1e-12)]
+
+
+def device_point_fields(state: SeatState, *, n_sides: int = 8) -> dict[str, np.ndarray]:
+    """The :attr:`SeatState.wire_fields` on the points of :func:`device_surface` (a ring takes its vertex's value)."""
+    out: dict[str, list[np.ndarray]] = {k: [] for k in state.wire_fields}
+    for i, pts in enumerate(state.wires):
+        keep = _distinct(np.asarray(pts, dtype=float), state.wire_radius_mm)
+        for k, v in state.wire_fields.items():
+            a = np.asarray(v[i], dtype=float)[keep]
+            out[k].append(np.r_[np.repeat(a, n_sides), a[0], a[-1]])
+    return {k: np.concatenate(v) for k, v in out.items()}
 
 
 def device_surface(state: SeatState, *, n_sides: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -366,12 +406,15 @@ def tag_name(tag: int) -> str:
 
 
 # ---------------------------------------------------------------------------- writers
-def _polydata(V: np.ndarray, T: np.ndarray, **cell_arrays: np.ndarray) -> Any:
+def _polydata(V: np.ndarray, T: np.ndarray, *, point_arrays: dict[str, np.ndarray] | None = None,
+              **cell_arrays: np.ndarray) -> Any:
     import pyvista as pv  # lazy: pyvista loads VTK, only the export and pictures need it
 
     poly = pv.PolyData(np.asarray(V, float), np.c_[np.full(len(T), 3), T].ravel())
     for k, v in cell_arrays.items():
         poly.cell_data[k] = np.asarray(v, np.int32)
+    for k, v in (point_arrays or {}).items():
+        poly.point_data[k] = np.asarray(v, np.float64)
     return poly
 
 
@@ -429,7 +472,8 @@ device.bp and wall.bp; neck centre {center}, neck normal (into the sac) {normal}
 device.*  every wire as a closed tube (octagon) of radius {radius:g} mm around its centreline, flat caps at the
           wire ends ({n_wires} tubes; cell array / gmsh physical group "wire"). Each tube is watertight,
           but the tubes intersect each other where wires cross and meet at the hub: a CFD mesher must
-          take their union (or mesh the fluid around overlapping bodies).
+          take their union (or mesh the fluid around overlapping bodies). device.vtp point arrays (a
+          ring takes its centreline vertex's value): {fields}.
 lumen.*   the deformed wall's mid-surface closed by flat caps at the vessel ends, oriented outward
           (out of the lumen). Tags (VTP cell array "tag", STL solid names, gmsh physical groups):
 {tag_lines}
@@ -456,7 +500,7 @@ def write_export(state: SeatState, folder: Path, *, formats: tuple[str, ...] = (
     names = {int(g): tag_name(int(g)) for g in np.unique(Gl)}
     files = []
     if "vtp" in formats:
-        _polydata(Vd, Td, wire=Wd).save(str(tmp / "device.vtp"))
+        _polydata(Vd, Td, point_arrays=device_point_fields(state), wire=Wd).save(str(tmp / "device.vtp"))
         _polydata(Vl, Tl, tag=Gl).save(str(tmp / "lumen.vtp"))
         files += ["device.vtp", "lumen.vtp"]
     if "stl" in formats:
@@ -472,6 +516,7 @@ def write_export(state: SeatState, folder: Path, *, formats: tuple[str, ...] = (
         label=label or state.info.get("kind", "run"), anatomy=state.info.get("anatomy", "anatomy"),
         center=np.round(state.neck_center, 6).tolist(), normal=np.round(state.neck_normal, 6).tolist(),
         radius=state.wire_radius_mm, n_wires=len(state.wires), tag_lines=tag_lines,
+        fields=", ".join(FIELD_DESCRIPTIONS.get(k, k) for k in sorted(state.wire_fields)) or "none",
         thickness=state.info.get("wall_thickness_mm", "t")))
     files.append("README.txt")
     if folder.exists():
