@@ -21,42 +21,12 @@ from contour_fenicsx.beam.superelastic import SuperelasticWires
 from contour_fenicsx.errors import InputError
 from contour_fenicsx.materials import NitinolParameters
 from contour_fenicsx.nitinol import SuperelasticWireSections
+from contour_fenicsx.nitinol_verification import curvature_for_moment
 from contour_fenicsx.solvers import StepperOptions
 
 D = 0.03
 P = NitinolParameters()
 I = math.pi * D**4 / 64
-
-
-def _axial_for_zero_force(sec: SuperelasticWireSections, k: float) -> float:
-    """Axial strain with N = 0 at curvature k (the wire's end is free to stretch)."""
-    lo, hi = -0.05, 0.05
-    for _ in range(100):
-        g = 0.5 * (lo + hi)
-        if sec.evaluate(np.array([[g, k, 0.0]])).stress[0, 0] > 0:
-            hi = g
-        else:
-            lo = g
-    return 0.5 * (lo + hi)
-
-
-def _kappa_for_moment(sec: SuperelasticWireSections, M: float, lo: float, hi: float) -> float:
-    """Curvature with M_2 = M and N = 0 from the committed history (nested bisection); commits it.
-
-    Tension and compression transform at different stresses, so a bent section
-    carries an axial force unless it stretches: the free end makes N = 0.
-    """
-    for _ in range(100):
-        k = 0.5 * (lo + hi)
-        m = sec.evaluate(np.array([[_axial_for_zero_force(sec, k), k, 0.0]])).stress[0, 1]
-        if m < M:
-            lo = k
-        else:
-            hi = k
-    k = 0.5 * (lo + hi)
-    sec.evaluate(np.array([[_axial_for_zero_force(sec, k), k, 0.0]]))
-    sec.commit()
-    return k
 
 
 def _tip_rotation(model) -> float:
@@ -88,8 +58,8 @@ def test_end_moment_through_the_plateau_and_back(comm):
     phi_0 = _tip_rotation(model)
 
     ref = SuperelasticWireSections(1, diameter_mm=D, params=P, n_radial=3, n_angular=8)
-    k_max = _kappa_for_moment(ref, M_max, 0.0, 20.0)
-    k_un = _kappa_for_moment(ref, M_un, 0.0, k_max)
+    k_max = curvature_for_moment(ref, M_max, lo=0.0, hi=20.0)
+    k_un = curvature_for_moment(ref, M_un, lo=0.0, hi=k_max)
     # the bending plane is x-y, rotation about +z: K_3 > 0 gives the same resultant magnitude as K_2
     assert phi_max == pytest.approx(k_max * L, rel=1e-6)
     assert phi_un == pytest.approx(k_un * L, rel=1e-6)
