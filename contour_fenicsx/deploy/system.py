@@ -257,7 +257,7 @@ class DeviceSystem:
         return 1.0 if m <= cap else cap / m
 
     def _pair_update_scale(self, y: Any) -> float:
-        """:meth:`update_scale` of ``translation_cap="pairs"`` (collective)."""
+        """:meth:`update_scale` of ``translation_cap="pairs"`` or ``"closing"`` (collective)."""
         c = self.contact
         if self._cap_dofs is None:
             lo, hi = y.getOwnershipRange()
