@@ -272,6 +272,24 @@ def _point_closest(x, ns_, cs_, rs, sa0, sa1, sdev, nt_, ct_, rt, tb0, tb1, tdev
 
 
 @njit(cache=True)
+def _candidate_chords(x, piece_nodes, piece_coef, cand):
+    """Chord ends and deviation bound (``_chord``) of every piece in a candidate pair; -1 for the others."""
+    npc = piece_nodes.shape[0]
+    ch0 = np.zeros((npc, 3))
+    ch1 = np.zeros((npc, 3))
+    chd = np.full(npc, -1.0)
+    for k in range(cand.shape[0]):
+        for q in range(2):
+            pc_ = cand[k, q]
+            if chd[pc_] < 0.0:
+                a_, b_, d_ = _chord(x, piece_nodes[pc_], piece_coef[pc_])
+                ch0[pc_] = a_
+                ch1[pc_] = b_
+                chd[pc_] = d_
+    return ch0, ch1, chd
+
+
+@njit(cache=True)
 def _line_master(x, xs, rs, cand, k, k1, piece_nodes, piece_coef, piece_wire, piece_radius, ch0, ch1, chd):
     """The closest master piece of the wire of ``cand[k, 1]`` to the slave Gauss point ``xs``.
 
@@ -337,18 +355,7 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
     Pu = np.zeros(18)
     Pv = np.zeros(18)
     # chords and deviation bounds of the pieces that appear (cheap rejection tests)
-    npc = piece_nodes.shape[0]
-    ch0 = np.zeros((npc, 3))
-    ch1 = np.zeros((npc, 3))
-    chd = np.full(npc, -1.0)
-    for k in range(nc):
-        for q in range(2):
-            pc_ = cand[k, q]
-            if chd[pc_] < 0.0:
-                a_, b_, d_ = _chord(x, piece_nodes[pc_], piece_coef[pc_])
-                ch0[pc_] = a_
-                ch1[pc_] = b_
-                chd[pc_] = d_
+    ch0, ch1, chd = _candidate_chords(x, piece_nodes, piece_coef, cand)
     m_total = 0
     nodes, R, J, fi, ii, keys = _alloc(0, 6, want_jac)
     for sweep in range(2):
@@ -640,18 +647,11 @@ def wire_wire_deepest(x, piece_nodes, piece_coef, piece_radius, cand, node_w):
     # lies within half its middle node's distance from the chord (its halves' control points do)
     npc = piece_nodes.shape[0]
     A = np.zeros((npc, 3, 3))
-    ch0 = np.zeros((npc, 3))
-    ch1 = np.zeros((npc, 3))
-    chd = np.full(npc, -1.0)
-    for k in range(nc):
-        for q in range(2):
-            pc_ = cand[k, q]
-            if chd[pc_] < 0.0:
-                a_, b_, d_ = _chord(x, piece_nodes[pc_], piece_coef[pc_])
-                ch0[pc_] = a_
-                ch1[pc_] = b_
-                chd[pc_] = 0.5 * d_
-                _power_form(x, piece_nodes[pc_], piece_coef[pc_], A[pc_])
+    ch0, ch1, chd = _candidate_chords(x, piece_nodes, piece_coef, cand)
+    for pc_ in range(npc):
+        if chd[pc_] >= 0.0:
+            chd[pc_] *= 0.5
+            _power_form(x, piece_nodes[pc_], piece_coef[pc_], A[pc_])
     m = 0
     for k in range(nc):
         s = cand[k, 0]
