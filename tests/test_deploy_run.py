@@ -377,8 +377,11 @@ def test_sigterm_stops_the_run_after_its_step_with_a_checkpoint(staged, tmp_path
     proc.send_signal(signal.SIGTERM)  # placing the device and the settling take seconds: it lands there
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 75, err
-    assert "stopped on request" in err and "--resume" in err
-    assert (run / "checkpoints" / "settle.partial.json").is_file() and "SIGTERM" in log.read_text()
+    assert "stopped on request" in err and "--resume" in err and "SIGTERM" in log.read_text()
+    # on a loaded machine the signal may land before the crimp's own stop check, after crimp.json is written:
+    # the run then stops after the crimp, and there is no partial checkpoint to keep
+    partial = (run / "checkpoints" / "settle.partial.json").is_file()
+    assert ("in stage 'settle'" in err and partial) or ("after the crimp" in err and not partial), err
     m2 = _deploy(run, anatomy, "--stop-after", "approach", "--resume")
     assert m2["u_tip_final_mm"] == pytest.approx(m["u_tip_final_mm"], rel=1e-9)
 
