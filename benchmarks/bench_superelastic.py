@@ -30,7 +30,6 @@ import contour_fenicsx  # noqa: F401  (imports dolfinx_solver first)
 
 import argparse
 import csv
-import dataclasses
 import json
 import os
 import statistics
@@ -45,8 +44,7 @@ from mpi4py import MPI
 from contour_fenicsx.anatomy import get_anatomy
 from contour_fenicsx.deploy import stages, system_state
 from contour_fenicsx.deploy.driver import Deployment
-from contour_fenicsx.deploy.protocol import DeploymentParameters
-from contour_fenicsx.deploy.resume import CRIMPED_STATE_FILE, read_stage_meta
+from contour_fenicsx.deploy.resume import CRIMPED_STATE_FILE, read_stage_meta, saved_parameters
 from contour_fenicsx.deploy.wire_material import superelastic_hook
 from contour_fenicsx.log import configure
 
@@ -68,8 +66,7 @@ def restored(material: str, run: Path, stage: str, comm, *, anatomy: str) -> tup
     """A deployment of ``material`` placed and restored to the state after ``stage`` of ``run``'s checkpoints,
     set up for the next stage's first step; returns (deployment, its time, the step)."""
     ck = run / "checkpoints"
-    saved = json.loads((ck / "parameters.json").read_text())
-    params = dataclasses.replace(DeploymentParameters(**saved), wire_material=material)
+    params = saved_parameters(ck, wire_material=material)
     bundled = anatomy in ("I", "II", "III")
     an = get_anatomy(anatomy, comm=comm, edge_length_mm=params.wall_edge_length_mm if bundled else None)
     dep = Deployment(params, an, comm=comm, checkpoint_dir=ck)

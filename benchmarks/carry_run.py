@@ -55,7 +55,6 @@ from mpi4py import MPI
 from contour_fenicsx.anatomy import get_anatomy
 from contour_fenicsx.deploy import resume
 from contour_fenicsx.deploy.driver import Deployment
-from contour_fenicsx.deploy.protocol import DeploymentParameters
 from contour_fenicsx.deploy.resume import CRIMPED_STATE_FILE, STAGES, read_stage_meta, save_stage_checkpoint
 from contour_fenicsx.io.checkpoint import write_npz
 
@@ -152,7 +151,7 @@ CONVERSION = "conversion.json"
 def _deployment(work: Path, case: str, comm: Any) -> Deployment:
     """The deployment of a carried run, on its checkpoint folder (its parameters.json)."""
     ck = work / "run" / "checkpoints"
-    params = DeploymentParameters(**json.loads((ck / resume.PARAMETERS_FILE).read_text()))
+    params = resume.saved_parameters(ck)
     anatomy = get_anatomy(case, comm=comm, edge_length_mm=params.wall_edge_length_mm)
     return Deployment(params, anatomy, comm=comm, checkpoint_dir=ck, checkpoint_every_s=1e12)
 

@@ -71,14 +71,13 @@ def extract(work: Path, *, case: str = "I", overrides: dict | None = None) -> Pa
     from contour_fenicsx.deploy import resume  # lazy: as above
     from contour_fenicsx.deploy.driver import Deployment  # lazy: as above
     from contour_fenicsx.deploy.metrics import device_segments  # lazy: as above
-    from contour_fenicsx.deploy.protocol import DeploymentParameters  # lazy: as above
 
     comm = MPI.COMM_WORLD
     if comm.size != 1:
         raise SystemExit("run extract on 1 rank")
     t0 = time.perf_counter()
     ck = work / "run" / "checkpoints"
-    params = DeploymentParameters(**{**json.loads((ck / resume.PARAMETERS_FILE).read_text()), **(overrides or {})})
+    params = resume.saved_parameters(ck, **(overrides or {}))
     anatomy = get_anatomy(case, comm=comm, edge_length_mm=params.wall_edge_length_mm)
     dep = Deployment(params, anatomy, comm=comm, checkpoint_dir=ck, checkpoint_every_s=1e12)
     metrics = dep.run(resume=True)

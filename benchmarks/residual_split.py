@@ -61,7 +61,6 @@ def _restore(work: Path, case: str, overrides: dict):
     from contour_fenicsx.anatomy import get_anatomy
     from contour_fenicsx.deploy import resume
     from contour_fenicsx.deploy.driver import Deployment
-    from contour_fenicsx.deploy.protocol import DeploymentParameters
 
     comm = MPI.COMM_WORLD
     if comm.size != 1:
@@ -70,7 +69,7 @@ def _restore(work: Path, case: str, overrides: dict):
     if not ck.is_dir():
         subprocess.run([sys.executable, str(Path(__file__).parent / "carry_run.py"), "unpack", str(PACK), str(work)],
                        check=True)
-    params = DeploymentParameters(**{**json.loads((ck / resume.PARAMETERS_FILE).read_text()), **overrides})
+    params = resume.saved_parameters(ck, **overrides)
     anatomy = get_anatomy(case, comm=comm, edge_length_mm=params.wall_edge_length_mm)
     dep = Deployment(params, anatomy, comm=comm, checkpoint_dir=ck, checkpoint_every_s=1e12)
     metrics = dep.run(resume=True)
@@ -536,7 +535,7 @@ def analyse(work: Path, *, case: str = "I", overrides: dict | None = None, newto
         hyp["newton_probe"] = newton_probe(dep, iterations=newton)
     return {
         "residual_norm_final_metrics_N": metrics.get("residual_norm_final"), "equilibrium_residual_N": r_ref,
-        "residual_from_split_N": r_split, "tolerance_N": dep.p.equilibrium_residual_tol_N,
+        "residual_from_split_N": r_split, "equilibrium": metrics.get("equilibrium"),
         "restore_s": t_restore, "parameters_overrides": overrides,
         "final_time_s": float(beam.t), "hub_position_mm": hub.tolist(),
         "contributions_beam_rows": table, "contributions_wall_rows": wall_table,

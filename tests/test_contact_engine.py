@@ -585,3 +585,43 @@ def test_clearance_is_the_distance_to_the_nearest_other_body():
     np.testing.assert_allclose(c, 0.1 - R_WIRE, atol=1e-12)
     np.testing.assert_allclose(contact.clearance(nodes, reach_mm=0.05), 0.05)
     solver.destroy()
+
+
+@pytest.mark.mpi
+def test_the_factor_pad_holds_the_records_couplings_and_grows_with_its_width(comm):
+    """``factor_pad``: the couplings of the pairs within the pad of contact, for the factorized copy's
+    pattern. They include every active wire-wire and wire-wall record's, grow with the pad's width, and are
+    ``None`` with no pad."""
+    from contour_fenicsx.contact import _kernels as K
+    from contour_fenicsx.contact.options import ContactOptions
+
+    def keys(pairs):
+        r, c = pairs
+        return set(np.concatenate(comm.allgather(np.asarray(r, np.int64) * (1 << 31) + np.asarray(c, np.int64))).tolist())
+
+    found = {}
+    for pad in (0.0, 0.004, 0.04):
+        solver, contact, (u, w) = scene(comm, options=ContactOptions(factor_pad_mm=pad))
+        _smooth_field(u, 2e-4, 0.0)
+        _smooth_field(w, 1e-4, 1.0)
+        contact.prepare()
+        got = contact.factor_pad()
+        if pad == 0.0:
+            assert got is None
+            # the couplings of distinct nodes that the active records make (a node with itself: the beam's)
+            dof_node = {int(d): n for n, ds in enumerate(contact.node_dofs) for d in ds if d >= 0}
+            rows, cols = [], []
+            for rs in contact._records(False):
+                if rs.pair_type not in ("wire-wire", "wire-wall"):
+                    continue  # an obstacle couples the nodes of one segment: the finite element pattern does
+                for blk in K.expand_dofs(rs.nodes, contact.node_dofs):
+                    blk = blk[blk >= 0]
+                    rr, cc = np.repeat(blk, len(blk)), np.tile(blk, len(blk))
+                    other = np.array([dof_node[int(a)] != dof_node[int(b)] for a, b in zip(rr, cc)], dtype=bool)
+                    rows.append(rr[other])
+                    cols.append(cc[other])
+            active = keys((np.concatenate(rows), np.concatenate(cols)))
+        else:
+            found[pad] = keys(got)
+        solver.destroy()
+    assert active and active <= found[0.004] <= found[0.04] and found[0.04] - active

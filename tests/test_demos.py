@@ -214,7 +214,7 @@ def test_demo_case_I_deploys_the_reduced_braid_to_rest(tmp_path):
     m, params, summary = _check_outputs(out, ["crimp", "settle", "approach", "blooming", "release"])
     g = summary["anatomy"]
     assert m["stopped_after"] == "release"
-    assert m["in_equilibrium"], {k: m[k] for k in ("kinetic_energy_final", "residual_norm_final")}
+    assert m["in_equilibrium"], m["equilibrium"]
     assert m["max_penetration_history_mm"] < 0.5 * R_WIRE
     x = m["device_extent"]
     assert x["points_outside_lumen"] == 0  # out of the catheter, every wire is in the lumen

@@ -8,10 +8,9 @@ approach``: crimp into the catheter, settling, approach to the release height) w
 checkpoints, resuming reproduces the approach, and the rules of ``--resume``; bad input.
 
 Slow (``tools/test --all``), serially and under ``mpiexec -n 2``: the whole deployment, which must end
-inside the sac, at rest (kinetic energy and static residual below the thresholds that ``metrics.json``
-states), with its largest penetration below half a wire radius; resuming from the blooming checkpoint
-reproduces the final state. Serially also the pole release under each friction case of the paper from one
-blooming (the frictionless one is an expected failure: it creeps along soft modes). Under ``mpiexec -n 2``
+inside the sac, in equilibrium (every part of the criterion that ``metrics.json`` states), with its largest
+penetration below half a wire radius; resuming from the blooming checkpoint reproduces the final state. Serially also the pole release under each friction case of the paper from one
+blooming (the frictionless one too, since the distal pole tie). Under ``mpiexec -n 2``
 also: the two-rank deployment agrees with a one-rank run of the same command (run by rank 0 in a child
 process) within stated tolerances. A failing deployment through the command line aborts every rank under
 MPI (by design of the CLI), so a failure there ends the MPI run with the diagnostic.
@@ -426,7 +425,7 @@ def test_the_device_ends_in_the_sac_at_rest_without_deep_penetration(deployed):
     r_wire = 0.015
     assert m["in_equilibrium"], m
     assert m["kinetic_energy_final"] <= m["kinetic_energy_tol_mJ"]
-    assert m["residual_norm_final"] <= m["residual_tol_N"]
+    assert all(part["value"] <= part["limit"] for part in m["equilibrium"].values()), m["equilibrium"]
     assert m["max_penetration_mm"] < 0.5 * r_wire
     assert m["max_penetration_history_mm"] <= 0.5 * r_wire + 1e-12
     # the device presses on the sac wall and covers part of the neck rim
@@ -494,9 +493,10 @@ def test_resume_from_the_blooming_checkpoint_reproduces_the_final_state(deployed
     assert m2["stages"]["blooming"] == m["stages"]["blooming"]
 
 
-#: A pole release in several settling periods (segments of the stage): 0.05 s each, until the static residual
-#: is below 5e-4 N or 0.2 s have passed (measured on the fixture's blooming: four periods, 18 steps).
-SHORT_RELEASE = [a for s in ("release_time_s=0.05", "hub_release_time_s=0.05", "equilibrium_residual_tol_N=5e-4",
+#: A pole release in several settling periods (segments of the stage): 0.05 s each, until the equilibrium
+#: criterion holds or 0.2 s have passed; its pole drift part is tightened to 0.1 um so that the release runs
+#: all four periods.
+SHORT_RELEASE = [a for s in ("release_time_s=0.05", "hub_release_time_s=0.05", "equilibrium_pole_drift_mm=1e-4",
                              "max_release_time_s=0.2") for a in ("--set", s)]
 
 
@@ -572,14 +572,10 @@ def _release_again(root: Path, out: Path, anatomy: Path, name: str, friction: st
 
 
 #: Without friction the seated device has sliding modes of almost no stiffness (rotation in the sac) and the
-#: viscous-regularized release creeps along them: serially it ended above the 5e-3 N residual threshold
-#: after max_release_time_s (a documented limitation, docs/deploy.md; the measured residuals are in the
-#: benchmarks' journal). Strict: if it ever reaches equilibrium, the limitation is gone and this must fail.
-P0_CREEPS = pytest.mark.xfail(reason="the frictionless release creeps along soft modes and ends above the "
-                                     "residual threshold within max_release_time_s (docs/deploy.md)", strict=True)
-
-
-@pytest.mark.parametrize("case", [pytest.param("p0", marks=P0_CREEPS), "p1d1", "p3d1", "p5d1", "r"])
+#: viscous-regularized release creeps along them: before the distal pole tie it ended serially above the
+#: 5e-3 N residual threshold after max_release_time_s (then a strict expected failure). With the tie (on by
+#: default) it ends in equilibrium (measured: 75 steps, residual 3.6e-3 N), so p0 is an ordinary case now.
+@pytest.mark.parametrize("case", ["p0", "p1d1", "p3d1", "p5d1", "r"])
 @pytest.mark.slow
 @FULL[1]
 def test_the_pole_release_runs_under_each_friction_case_from_one_blooming(deployed, case):

@@ -188,7 +188,7 @@ def test_superelastic_wires_end_seated_in_the_sac_at_rest(tmp_path_factory):
     assert m["wire_material"] == "superelastic"
     assert m["in_equilibrium"], m
     assert m["kinetic_energy_final"] <= m["kinetic_energy_tol_mJ"]
-    assert m["residual_norm_final"] <= m["residual_tol_N"]
+    assert all(part["value"] <= part["limit"] for part in m["equilibrium"].values()), m["equilibrium"]
     assert m["max_penetration_mm"] < 0.5 * r_wire
     assert m["A_contact_final_mm2"] > 1.0
     x = m["device_extent"]

@@ -32,7 +32,8 @@ __all__ = ["AFTER_CRIMP", "CACHE_ENV", "CrimpCache", "default_cache_folder"]
 AFTER_CRIMP = frozenset({
     "preset", "release_height_mm", "hub_final_offset_mm", "friction", "d1_damping_factor", "wall_edge_length_mm",
     "settle_time_s", "approach_time_s", "blooming_time_s", "release_time_s", "hold_time_s", "max_release_time_s",
-    "release_max_step_fraction", "hub_release_time_s", "kinetic_energy_tol_mJ", "equilibrium_residual_tol_N",
+    "release_max_step_fraction", "hub_release_time_s", "kinetic_energy_tol_mJ", "equilibrium_deflection_wire_radii",
+    "equilibrium_net_force_fraction", "equilibrium_pole_drift_mm",
     "settle_predictor", "approach_predictor", "blooming_predictor", "axial_step_mm",
     "max_translation_update_wire_radii", "free_translation_update_wire_radii", "translation_cap",
     "freeze_idle_wall", "output_every",

@@ -14,6 +14,10 @@ itself), for comparison with earlier results.
 The wires' figures (``wire_material``, ``max_martensite_fraction``,
 ``max_wire_strain`` with where they are, and their peaks over the history,
 ``wire_peaks``) are those of :meth:`~contour_fenicsx.deploy.wire_material.WireMonitor.metrics`.
+
+``equilibrium`` gives each part of the seat's equilibrium criterion (value,
+limit, unit, met: :mod:`~contour_fenicsx.deploy.equilibrium`), ``in_equilibrium``
+whether all are met.
 """
 
 from __future__ import annotations
@@ -24,6 +28,8 @@ import dolfinx
 import numpy as np
 from mpi4py import MPI
 
+from contour_fenicsx.deploy.equilibrium import EquilibriumCriterion
+from contour_fenicsx.deploy.pole_tie import distal_pole_metrics
 from contour_fenicsx.metrics import neck_coverage, neck_porosity_metrics, rim_gaps, rim_patches
 
 #: Clearance, in wire radii, still counted as rim contact (see the module docstring).
@@ -131,6 +137,7 @@ def deployment_metrics(dep: Any) -> dict:
     cov_point = neck_coverage(rim, gap_point <= tol)
     last = dep.history[-1] if dep.history else {}
     residual = system.equilibrium_residual()
+    eq = system.equilibrium(EquilibriumCriterion.from_parameters(dep.p), history=dep.history)
     hub = system.hub_position()
     centre = np.asarray(dep.anatomy.neck.center, float)
     n = np.asarray(dep.anatomy.neck.normal, float)
@@ -158,8 +165,10 @@ def deployment_metrics(dep: Any) -> dict:
         "residual_norm_final": residual,
         "residual_norm_last_step": float(last.get("residual_N", float("nan"))),
         "kinetic_energy_tol_mJ": dep.p.kinetic_energy_tol_mJ,
-        "residual_tol_N": dep.p.equilibrium_residual_tol_N,
-        "in_equilibrium": bool(ke <= dep.p.kinetic_energy_tol_mJ and residual <= dep.p.equilibrium_residual_tol_N),
+        # the equilibrium criterion's parts (deploy/equilibrium.py): value, limit, unit, met; and its scales
+        "equilibrium": eq.as_dict(),
+        "equilibrium_scales": dict(eq.scales),
+        "in_equilibrium": eq.met,
         "n_steps": int(sum(r.steps for r in dep.records)),
         "forced_steps": int(sum(r.forced_steps for r in dep.records)),
         "newton_iterations": int(sum(r.newton_iterations for r in dep.records)),
@@ -187,4 +196,6 @@ def deployment_metrics(dep: Any) -> dict:
         "release_height_mm": dep.p.release_height_mm,
         # the wires' material: the largest martensite fraction and surface strain, where, and their peaks
         **dep.wire_monitor.metrics(neck_center=centre, neck_normal=n, history=dep.history),
+        # the distal pole's closure: per layer, the wire apexes' spread about their mean (deploy/pole_tie.py)
+        **distal_pole_metrics(system, wire_tags=dep.braid.wire_tags),
     }

@@ -99,11 +99,12 @@ def contact_laws(params: DeploymentParameters, *, wire_radius_mm: float) -> Cont
     return laws
 
 
-def contact_options(params: DeploymentParameters) -> ContactOptions:
+def contact_options(params: DeploymentParameters, *, wire_radius_mm: float) -> ContactOptions:
     """The contact search and tangent options of a deployment.
 
     Args:
-        params: The deployment parameters (pole contact ramp, geometric tangent, tangent chunk).
+        params: The deployment parameters (pole contact ramp, geometric tangent, tangent chunk, factor pad).
+        wire_radius_mm: The wire radius (the factor pad is in wire radii).
 
     Returns:
         The contact options.
@@ -111,4 +112,5 @@ def contact_options(params: DeploymentParameters) -> ContactOptions:
     return ContactOptions(exclusion_ramp_mm=params.pole_contact_ramp_mm,
                           geometric_tangent=params.contact_geometric_tangent,
                           tangent_chunk=params.contact_tangent_chunk,
-                          relative_rebuild=params.contact_relative_rebuild)
+                          relative_rebuild=params.contact_relative_rebuild,
+                          factor_pad_mm=params.factor_pad_wire_radii * wire_radius_mm)

@@ -172,7 +172,9 @@ FIELD_RANGES: dict[str, FieldRange] = {
     "release_max_step_fraction": FieldRange("number", "a fraction", lo=0.0, hi=1.0, lo_open=True),
     "hub_release_time_s": _time(zero=True),
     "kinetic_energy_tol_mJ": _number("an energy", "mJ"),
-    "equilibrium_residual_tol_N": _number("a residual", "N"),
+    "equilibrium_deflection_wire_radii": _number("a deflection", "wire radii"),
+    "equilibrium_net_force_fraction": FieldRange("number", "a fraction", lo=0.0, hi=1.0, lo_open=True),
+    "equilibrium_pole_drift_mm": _length(),
     "newton_rtol": FieldRange("number", "a relative tolerance", lo=0.0, hi=1.0, lo_open=True, hi_open=True),
     "newton_atol_N": _number("a residual", "N"),
     "newton_extra_iterations": _integer(0),
@@ -183,8 +185,11 @@ FIELD_RANGES: dict[str, FieldRange] = {
     "settle_predictor": _switch(),
     "crimp_predictor": _switch(),
     "pole_contact_ramp_mm": _length(),
+    "distal_pole_tie": _switch(),
+    "distal_pole_tie_stiffness_N_per_mm": _number("a stiffness", "N/mm"),
     "contact_geometric_tangent": _switch(),
     "contact_relative_rebuild": _switch(),
+    "factor_pad_wire_radii": _number("a distance", "wire radii", zero=True),
     "wall_tangent_per_step": _switch(),
     "freeze_idle_wall": _switch(),
     "max_translation_update_wire_radii": _number("a distance", "wire radii", zero=True),
@@ -260,7 +265,12 @@ class DeploymentParameters:
         release_max_step_fraction: Largest step of the release, as a fraction of ``release_time_s`` [(0, 1]].
         hub_release_time_s: Time over which the hub's reaction fades out at the pole release (0: at once) [>= 0 s].
         kinetic_energy_tol_mJ: Equilibrium threshold on the kinetic energy, mJ [> 0 mJ].
-        equilibrium_residual_tol_N: Equilibrium threshold on the 2-norm of the final static residual [> 0 N].
+        equilibrium_deflection_wire_radii: Equilibrium: the largest out-of-balance nodal force may deflect one wire
+            element (clamped at its other end) by this many wire radii, ``3 EI delta / l^3``; the largest moment may
+            rotate it by ``delta / l``, ``EI delta / l^2`` (docs/deploy.md) [> 0 wire radii].
+        equilibrium_net_force_fraction: Equilibrium: the resultant of the out-of-balance forces on the wires, as a
+            fraction of the total wire-wall normal contact force (or of ``EI / l^2`` where that is larger) [(0, 1]].
+        equilibrium_pole_drift_mm: Equilibrium: how far the pole may move over the last ``release_time_s`` [> 0 mm].
         newton_rtol: Relative Newton tolerance (on the step's first residual) [(0, 1)].
         newton_atol_N: Absolute Newton tolerance on the residual 2-norm (N and N mm over all dofs) [> 0 N].
         newton_extra_iterations: Newton iterations allowed beyond 12 while the residual still falls (0: off)
@@ -272,9 +282,15 @@ class DeploymentParameters:
         settle_predictor: Start the settling's Newton solves from the last increment scaled to the step.
         crimp_predictor: Start the crimp settling's Newton solves from the last increment scaled to the step.
         pole_contact_ramp_mm: Length over which wire-wire contact fades in next to the pole zones [> 0 mm].
+        distal_pole_tie: Hold each layer's wire apexes together at its distal pole (a pinned tie, docs/deploy.md).
+        distal_pole_tie_stiffness_N_per_mm: Penalty of that tie on each apex's distance from their mean, N/mm
+            [> 0 N/mm].
         contact_geometric_tangent: Keep the gap-curvature term in the contact tangent (False: Gauss-Newton).
         contact_relative_rebuild: Rebuild the contact candidates by each pair type's relative motion, not each
             node's displacement (a device pushed as a whole keeps its lists; docs/contact.md).
+        factor_pad_wire_radii: Hold the contact pairs closer than this to touching, in wire radii, in the
+            pattern of the factorized Jacobian (as zeros), so that a contact closing within a Newton solve
+            reuses the symbolic factorization (0: none; the linear algebra only) [>= 0 wire radii].
         wall_tangent_per_step: Reuse the wall's Jacobian rows of a step's first Newton iteration (modified Newton).
         freeze_idle_wall: Hold the wall out of the Newton solves while it is at rest and untouched.
         max_translation_update_wire_radii: Cap on a vertex's translation per Newton iteration, wire radii (0: none)
@@ -328,7 +344,9 @@ class DeploymentParameters:
     release_max_step_fraction: float = 0.5
     hub_release_time_s: float = 0.1
     kinetic_energy_tol_mJ: float = 1e-8
-    equilibrium_residual_tol_N: float = 5e-3
+    equilibrium_deflection_wire_radii: float = 0.1
+    equilibrium_net_force_fraction: float = 0.01
+    equilibrium_pole_drift_mm: float = 0.01
     newton_rtol: float = 1e-4
     newton_atol_N: float = 1e-5
     newton_extra_iterations: int = 12
@@ -339,8 +357,11 @@ class DeploymentParameters:
     settle_predictor: bool = True
     crimp_predictor: bool = True
     pole_contact_ramp_mm: float = 1.0
+    distal_pole_tie: bool = True
+    distal_pole_tie_stiffness_N_per_mm: float = 150.0
     contact_geometric_tangent: bool = False
     contact_relative_rebuild: bool = False
+    factor_pad_wire_radii: float = 0.0
     wall_tangent_per_step: bool = True
     freeze_idle_wall: bool = True
     max_translation_update_wire_radii: float = 0.25

@@ -60,12 +60,15 @@ CRIMPED_STATE_FILE = "crimped_state.npz"
 #: Parameters that only the pole release uses: a run resumed before the release may change them (the
 #: paper's friction study: one blooming, then the release under each friction case).
 RELEASE_ONLY = frozenset({"friction", "d1_damping_factor", "release_time_s", "max_release_time_s",
-                          "release_max_step_fraction", "kinetic_energy_tol_mJ", "equilibrium_residual_tol_N",
-                          "hub_release_time_s"})
+                          "release_max_step_fraction", "kinetic_energy_tol_mJ", "equilibrium_deflection_wire_radii",
+                          "equilibrium_net_force_fraction", "equilibrium_pole_drift_mm", "hub_release_time_s"})
+#: Parameters that no longer exist: a checkpoint folder's parameters.json may still hold them.
+REMOVED = frozenset({"equilibrium_residual_tol_N"})
 #: Parameters of the linear algebra alone (how the Newton systems are factorized, how the contact tangents are
 #: evaluated): they change no converged state beyond round-off, so a run may resume with other values at any
 #: stage.
-LINEAR_ALGEBRA_ONLY = frozenset({"mumps_ordering", "contact_tangent_chunk", "contact_relative_rebuild"})
+LINEAR_ALGEBRA_ONLY = frozenset({"mumps_ordering", "contact_tangent_chunk", "contact_relative_rebuild",
+                                 "factor_pad_wire_radii"})
 #: Safeguards and initial guesses of the Newton iterations (how far one iteration may move a wire vertex, where
 #: it starts): they change the path of the iterates, not the equations that a converged step satisfies, so a run
 #: may resume with other values at any stage. The change is logged.
@@ -204,7 +207,8 @@ def prepare_checkpoint_folder(folder: Path, params: DeploymentParameters, *, res
             else:
                 old = json.loads(saved.read_text())
                 new = params.as_dict()
-                diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+                # a removed parameter (REMOVED) is no difference: older folders resume
+                diff = sorted(k for k in (set(old) | set(new)) - REMOVED if old.get(k) != new.get(k))
                 physics = [k for k in diff if k not in LINEAR_ALGEBRA_ONLY | NEWTON_PATH_ONLY]
                 release_done = (folder / "release.json").is_file() or (folder / "release.partial.json").is_file()
                 if physics and (release_done or not set(physics) <= RELEASE_ONLY):
@@ -227,6 +231,16 @@ def prepare_checkpoint_folder(folder: Path, params: DeploymentParameters, *, res
     error = comm.bcast(error, root=0)
     if error:
         raise InputError(error)
+
+
+def saved_parameters(folder: Path, **overrides: Any) -> DeploymentParameters:
+    """The parameters a checkpoint folder was written with (its ``parameters.json``), some replaced.
+
+    Parameters since removed from the package (:data:`REMOVED`) are dropped, so folders of older runs
+    still load.
+    """
+    saved = json.loads((Path(folder) / PARAMETERS_FILE).read_text())
+    return DeploymentParameters(**{**{k: v for k, v in saved.items() if k not in REMOVED}, **overrides})
 
 
 def check_timing(*, checkpoint_every_s: float, max_wall_time_s: float | None) -> None:

@@ -326,5 +326,7 @@ def run_from_cli(args: argparse.Namespace, *, out: Any, comm: Any) -> dict:
                  "%.2e mJ, residual %.2e N%s", metrics["eta_cov"], metrics["g_max_mm"], metrics["u_tip_final_mm"],
                  metrics["max_penetration_mm"], metrics["kinetic_energy_final"], metrics["residual_norm_final"],
                  f" (stopped after {metrics['stopped_after']})" if metrics["stopped_after"] != "release"
-                 else "" if metrics["in_equilibrium"] else " (NOT in equilibrium: see metrics.json)")
+                 else "" if metrics["in_equilibrium"] else
+                 " (NOT in equilibrium: " + ", ".join(k for k, v in metrics["equilibrium"].items() if not v["met"])
+                 + " not met; see metrics.json)")
     return metrics

@@ -44,6 +44,7 @@ from contour_fenicsx.deploy.crimp import (
     read_crimped_state_meta,
     save_beam_state,
 )
+from contour_fenicsx.deploy.equilibrium import EquilibriumCriterion
 from contour_fenicsx.deploy.grip import CatheterGrip
 from contour_fenicsx.deploy.options import contact_laws, contact_options, solver_options, stepper_options
 from contour_fenicsx.deploy.protocol import DeploymentParameters
@@ -178,7 +179,9 @@ class StagePhysics(CheckpointedRun):
                             hub_path=hub_path, catheter_path=catheter_path,
                             max_penetration_mm=p.max_penetration_wire_radii * self.r_wire,
                             solver_options=solver_options(p, beam.default_solver_options(), wall=wall is not None),
-                            contact_options=contact_options(p), **kw)
+                            contact_options=contact_options(p, wire_radius_mm=self.r_wire),
+                            pole_tie_stiffness_N_per_mm=p.distal_pole_tie_stiffness_N_per_mm if p.distal_pole_tie
+                            else 0.0, **kw)
 
     # ------------------------------------------------------------------ stepping
     def _stage_progress(self, name: str, t0: float, t1: float) -> StageProgress:
@@ -524,12 +527,12 @@ class StagePhysics(CheckpointedRun):
     def release(self) -> None:
         """Stage 4: the hub condition is removed; the case's friction; settle to equilibrium.
 
-        Runs ``release_time_s``, then more of it while the kinetic energy is
-        above ``kinetic_energy_tol_mJ`` or the static residual
-        (:meth:`DeviceSystem.equilibrium_residual`) above
-        ``equilibrium_residual_tol_N``, up to ``max_release_time_s``. Both are
-        needed: with the device's strong viscous regularization a device still
-        creeping towards its seat has little kinetic energy.
+        Runs ``release_time_s``, then more of it while the device is not in
+        equilibrium (:mod:`~contour_fenicsx.deploy.equilibrium`: local and net
+        force balance, kinetic energy, pole drift over the last period), up to
+        ``max_release_time_s``. The kinetic energy alone is not enough: with
+        the device's strong viscous regularization a device still creeping
+        towards its seat has little of it.
         """
         p = self.p
         system = self._system
@@ -546,9 +549,15 @@ class StagePhysics(CheckpointedRun):
         dt = p.release_time_s * p.release_max_step_fraction
         self._run_stage("release", t_start + p.release_time_s, dt, dt_initial=p.release_time_s / 200, record=rec)
 
+        criterion = EquilibriumCriterion.from_parameters(p)
+
         def settling() -> bool:  # (not evaluated while segments a resumed run skips are passed over)
-            return self._resuming("release") or (system.kinetic_energy() > p.kinetic_energy_tol_mJ
-                                                 or system.equilibrium_residual() > p.equilibrium_residual_tol_N)
+            if self._resuming("release"):
+                return True
+            check = system.equilibrium(criterion, history=self.history)
+            if not check.met:
+                self.log.info("deploy release: t=%.4g s, not yet in equilibrium: %s", self.t, check.describe_failing())
+            return not check.met
 
         while self.t < t_start + p.max_release_time_s - 1e-12 and settling():
             extra = min(p.release_time_s, t_start + p.max_release_time_s - self.t)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,8 +30,10 @@ from mpi4py import MPI
 from contour_fenicsx.contact import CatheterLumen, ContactContribution, ContactOptions, SurfaceBody, WireBody
 from contour_fenicsx.contact.laws import WIRE_WALL, WIRE_WIRE, ContactLaws
 from contour_fenicsx.deploy import system_state
+from contour_fenicsx.deploy.equilibrium import EquilibriumCheck, EquilibriumCriterion, equilibrium_check
 from contour_fenicsx.deploy.grip import ReactionRelease
 from contour_fenicsx.deploy.options import coupled_solver_options
+from contour_fenicsx.deploy.pole_tie import DistalPoleTie, find_pole_apexes
 from contour_fenicsx.deploy.protocol import TRANSLATION_CAPS
 from contour_fenicsx.errors import InputError
 from contour_fenicsx.io.checkpoint import StateArrays
@@ -116,6 +118,8 @@ class DeviceSystem:
             from the prediction can fall into 2-cycles where the same step
             started from the committed state converges quadratically
             (docs/deploy.md).
+        pole_tie_stiffness_N_per_mm: Stiffness of the tie holding each layer's wire apexes together at its
+            distal pole (:class:`~contour_fenicsx.deploy.pole_tie.DistalPoleTie`; 0: no tie).
     """
 
     def __init__(self, beam: Any, *, wire_tags: Any, vertex_tags: Any, wire_radius_mm: float, catheter: CatheterLumen,
@@ -124,7 +128,8 @@ class DeviceSystem:
                  contact_options: ContactOptions | None = None, wall_activation: bool = True,
                  prefix: str = "deploy_", predictor: bool = False, grip: Any = None,
                  max_translation_update_mm: float = 0.0, free_translation_update_mm: float = 0.0,
-                 translation_cap: str = "vertex", freeze_idle_wall: bool = False) -> None:
+                 translation_cap: str = "vertex", freeze_idle_wall: bool = False,
+                 pole_tie_stiffness_N_per_mm: float = 0.0) -> None:
         self.beam = beam
         self.grip = grip
         #: Reactions of removed conditions, fading out as loads (:meth:`release_hub`, :meth:`fade_out_reactions`).
@@ -182,6 +187,9 @@ class DeviceSystem:
                                            options=contact_options or ContactOptions())
         self._hub_mask = np.zeros(n_v, dtype=bool)
         self._hub_mask[hub] = True
+        self.pole_tie = (DistalPoleTie(beam, find_pole_apexes(beam, wire_tags=wire_tags, vertex_tags=vertex_tags),
+                                       stiffness_N_per_mm=pole_tie_stiffness_N_per_mm)
+                         if pole_tie_stiffness_N_per_mm > 0 else None)
         self.solver = self._make_solver()
         self.timers = {"solve_s": 0.0, "linear_s": 0.0, "assembly_s": 0.0, "contact_s": 0.0, "commit_s": 0.0}
         self.newton_iterations = 0
@@ -202,7 +210,7 @@ class DeviceSystem:
         Fb, Jb = beam.forms(beam.mode)
         opts = self._solver_options or self.default_solver_options()
         contributions: list[Any] = (list(beam.contributions()) + [self.contact]  # (the wires' material law first)
-                                    + ([self.grip] if self.grip is not None else []) + list(self.releases))
+                                    + [c for c in (self.grip, self.pole_tie) if c is not None] + list(self.releases))
         if self.wall is None:
             F, u, J, bcs = [Fb], [beam.w], [[Jb]], list(beam.bcs)
         else:
@@ -640,26 +648,55 @@ class DeviceSystem:
         dynamic step, is what the equilibrium check of a finished deployment
         uses.
         """
+        rb, rw = self.static_residual_rows()
+        total = float(np.sum(rb ** 2)) + (float(np.sum(rw ** 2)) if rw is not None else 0.0)
+        return math.sqrt(self.comm.allreduce(total, op=MPI.SUM))
+
+    def static_residual_rows(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """The rows of :meth:`equilibrium_residual`: this rank's owned beam and wall rows, prescribed ones zeroed.
+
+        Collective. The wall's are ``None`` without a wall.
+        """
         f = self.contact.nodal_forces()  # force on each contact node, N
         rb = self.static_residual_beam(nodal_forces=f)
-        mask_b = self.solver.bc_mask[0][: len(rb)]
-        total = float(np.sum(rb[~mask_b] ** 2))
-        if self.wall is not None:
-            rw = self.wall.static_residual_array()
-            body = self.walls[0]
-            gidw = self.contact.body_node_ids(body)
-            ndw = body.node_dofs
-            ownw = np.flatnonzero(ndw[:, 0] < len(rw))
-            np.subtract.at(rw, ndw[ownw].ravel(), f[gidw[ownw]].ravel())
-            mask_w = self.solver.bc_mask[1][: len(rw)]
-            total += float(np.sum(rw[~mask_w] ** 2))
-        return math.sqrt(self.comm.allreduce(total, op=MPI.SUM))
+        rb[self.solver.bc_mask[0][: len(rb)]] = 0.0
+        if self.wall is None:
+            return rb, None
+        rw = self.wall.static_residual_array()
+        body = self.walls[0]
+        gidw = self.contact.body_node_ids(body)
+        ndw = body.node_dofs
+        ownw = np.flatnonzero(ndw[:, 0] < len(rw))
+        np.subtract.at(rw, ndw[ownw].ravel(), f[gidw[ownw]].ravel())
+        rw[self.solver.bc_mask[1][: len(rw)]] = 0.0
+        return rb, rw
+
+    def equilibrium(self, criterion: EquilibriumCriterion, *, history: Sequence[Mapping[str, Any]]) -> EquilibriumCheck:
+        """The equilibrium criterion at the current state (collective; :mod:`~contour_fenicsx.deploy.equilibrium`).
+
+        Loads: :meth:`static_residual_rows` at the owned wire nodes and wall
+        vertices; ``EI`` the smaller of the section's two, ``l`` the median wire
+        segment; ``history``: the run's rows (for the pole drift).
+        """
+        rb, rw = self.static_residual_rows()
+        r = rb.reshape(-1, 6)
+        free = ~self.solver.bc_mask[0][: len(rb)].reshape(-1, 6)[:, :3].all(axis=1)
+        td = self.wall.translation_dofs() if self.wall is not None else None
+        wall_forces = None if rw is None or td is None else rw[td[(td[:, 0] >= 0) & (td.max(axis=1) < len(rw))]]
+        f_wall = float(self.contact.state().summary["pairs"].get(WIRE_WALL, {}).get("normal_force_N", 0.0))
+        section = self.beam.section
+        return equilibrium_check(r[:, :3], r[:, 3:], free=free, wall_forces=wall_forces,
+                                 EI_Nmm2=min(section.EI2_Nmm2, section.EI3_Nmm2),
+                                 element_length_mm=float(np.median(self.contact.seg_len0)),
+                                 wire_radius_mm=self.wire_radius_mm, wall_contact_force_N=f_wall,
+                                 kinetic_energy_mJ=self.kinetic_energy(), history=history, criterion=criterion,
+                                 comm=self.comm)
 
     def static_residual_beam(self, *, nodal_forces: np.ndarray | None = None) -> np.ndarray:
         """The beam's rows of the static residual (local dofs, nothing masked; collective).
 
-        Internal forces minus contact, plus the catheter's grip and the
-        fading reaction loads. ``nodal_forces``: the contact's
+        Internal forces minus contact, plus the catheter's grip, the pole
+        tie and the fading reaction loads. ``nodal_forces``: the contact's
         :meth:`~contour_fenicsx.contact.ContactContribution.nodal_forces` if
         already at hand.
         """
@@ -676,6 +713,8 @@ class DeviceSystem:
             np.add.at(rb, beam.translation_dofs()[idx].ravel(), spring.ravel())
         for rel in self.releases:
             np.add.at(rb, rel.dofs.ravel(), rel.load().ravel())
+        if self.pole_tie is not None:
+            np.add.at(rb, *self.pole_tie.beam_rows())
         return rb
 
     def owned_vertices_except_hub(self) -> np.ndarray:

@@ -31,24 +31,25 @@ def kept_entries(indptr: np.ndarray, data: np.ndarray, diag: np.ndarray, drop_to
 
 
 @numba.njit(cache=True)
-def gather_kept(indptr: np.ndarray, data: np.ndarray, diag: np.ndarray, drop_tol: float, keep: np.ndarray,
-                out: np.ndarray) -> bool:
-    """Copy the entries of ``data`` marked in ``keep`` to ``out``, in order; True when one outside is to be kept.
+def scatter_kept(indptr: np.ndarray, data: np.ndarray, diag: np.ndarray, drop_tol: float, position: np.ndarray,
+                 out: np.ndarray) -> bool:
+    """Scatter the entries of ``data`` to ``out[position]``; True when one without a position is to be kept.
 
-    "To be kept" is :func:`kept_entries`'s test (the diagonal, or above ``drop_tol``
-    times the row's largest magnitude); ``out`` holds ``count_nonzero(keep)`` values.
-    One pass over the entries, for the updates that keep the pattern.
+    ``position[k]``: the index of entry ``k`` in the copy's pattern, -1 where the
+    copy has none. Entries of the copy that ``data`` lacks are set to zero. "To be
+    kept" is :func:`kept_entries`'s test. One pass over the entries, for the
+    updates that keep the copy's pattern.
     """
+    out[:] = 0.0
     n_rows = len(indptr) - 1
-    j = 0
     outside = False
     for r in range(n_rows):
         lo, hi = indptr[r], indptr[r + 1]
         lim = _drop_limit(data, lo, hi, drop_tol)
         for k in range(lo, hi):
-            if keep[k]:
-                out[j] = data[k]
-                j += 1
+            p = position[k]
+            if p >= 0:
+                out[p] = data[k]
             elif diag[k] or abs(data[k]) > lim:
                 outside = True
     return outside

@@ -11,14 +11,14 @@ indices. It is rebuilt only when a contribution's pattern changes.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import dolfinx.fem.petsc
 import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from contour_fenicsx.solvers._sparsity_kernels import gather_kept, kept_entries
+from contour_fenicsx.solvers._sparsity_kernels import kept_entries, scatter_kept
 from contour_fenicsx.solvers.layout import BlockLayout
 
 #: Compiled block Jacobian forms, as for ``dolfinx.fem.petsc.create_matrix`` (``None`` blocks allowed).
@@ -179,9 +179,13 @@ class NonzeroCopy:
     diagonal and the entries larger than ``drop_tol`` times the largest of
     their row, now or at any update since its pattern was last built (entries
     at round-off level come and go between iterates and would force a rebuild
-    at each). Its pattern is rebuilt, and so factorized symbolically anew, only
-    when such an entry appears outside it, and at the first update after
-    :meth:`restart`.
+    at each), and the entries of a *pad*: couplings its owner expects soon
+    (contact pairs about to touch), zero until then. Its pattern is a set of
+    global (row, column) pairs, independent of the source's: a source whose
+    pattern grew (new contact candidates) is mapped onto it again, and the
+    copy keeps its pattern, and so its symbolic factorization, as long as
+    every entry to keep has a place in it. It is rebuilt when an entry to
+    keep appears outside it, and at the first update after :meth:`restart`.
 
     Args:
         comm: The matrix's communicator (rebuild decisions are collective).
@@ -189,7 +193,7 @@ class NonzeroCopy:
             left out (round-off: their effect on the factors is below the
             factorization's own).
         grow_limit: When the sticky pattern holds more than this many times
-            the entries kept now, a rebuild starts afresh from those.
+            the entries kept now (pad included), a rebuild starts afresh from those.
     """
 
     def __init__(self, comm: MPI.Comm, *, drop_tol: float = 1e-14, grow_limit: float = 1.25) -> None:
@@ -201,15 +205,18 @@ class NonzeroCopy:
         self.drop_tol = float(drop_tol)
         self.grow_limit = float(grow_limit)
         self.P: PETSc.Mat | None = None
-        self._source: Pairs | None = None  # (indptr, indices) of the source pattern the masks refer to
-        self._keep: np.ndarray | None = None
-        self._values: np.ndarray = np.zeros(0)  # the kept entries' values, in the order of P's COO pattern
+        self._source: Pairs | None = None  # (indptr, indices) of the source pattern the maps refer to
+        self._source_keys: np.ndarray = np.zeros(0, dtype=np.int64)  # global row * n_cols + col of each entry
         self._rows: np.ndarray = np.zeros(0, dtype=np.int64)  # local row of each entry of the source
         self._diag: np.ndarray = np.zeros(0, dtype=bool)  # whether each entry of the source is diagonal
+        self._keys: np.ndarray | None = None  # sorted global keys of P's pattern (owned rows); None: rebuild
+        self._position: np.ndarray | None = None  # each source entry's index in P's pattern (-1: none)
+        self._values: np.ndarray = np.zeros(0)  # P's values, in the order of its keys
         self.rebuilds = 0
+        self.remaps = 0
 
     def invalidate(self) -> None:
-        """The source matrix was re-preallocated: the next :meth:`update` starts afresh."""
+        """The source matrix was re-preallocated: the next :meth:`update` maps it onto the copy again."""
         self._source = None
 
     def restart(self) -> None:
@@ -220,7 +227,7 @@ class NonzeroCopy:
         matrices, in the same order, as the run that wrote it (MUMPS's analysis can depend on the values
         it sees, not only on the pattern).
         """
-        self._keep = None
+        self._keys = None
 
     def create_like(self, A: PETSc.Mat) -> PETSc.Mat:
         """A matrix of ``A``'s layout and pattern, to be filled by :meth:`update`."""
@@ -228,9 +235,10 @@ class NonzeroCopy:
             self.P.destroy()
         self.P = A.duplicate(copy=False)
         self._source = None
+        self._keys = None
         return self.P
 
-    def update(self, A: PETSc.Mat) -> bool:
+    def update(self, A: PETSc.Mat, *, pad: Callable[[], Pairs | None] | None = None) -> bool:
         """Copy ``A``'s entries into :attr:`P` (collective); True when the pattern of ``P`` was rebuilt.
 
         ``P`` is filled in coordinate form (``setPreallocationCOO`` at a rebuild, ``setValuesCOO``
@@ -238,31 +246,50 @@ class NonzeroCopy:
         PETSc, not a ``MatSetValues`` per row. ``A``'s own pattern is taken to be the one of the
         last update while its row pointers are: whoever re-preallocates ``A`` calls
         :meth:`invalidate` (a grown pattern changes the row pointers anyway).
+
+        Args:
+            A: The source matrix.
+            pad: Called at a rebuild only: global (row, column) pairs, on any rank, that the new
+                pattern holds as well (``None``: none).
         """
         assert self.P is not None, "create_like() first"
         indptr, indices, data = A.getValuesCSR()
         n_rows = len(indptr) - 1
+        r0 = A.getOwnershipRange()[0]
+        n_cols = np.int64(A.getSize()[1])
         same_source = (self._source is not None and len(self._source[1]) == len(indices)
                        and np.array_equal(self._source[0], indptr))
         if not same_source:
             self._rows = np.repeat(np.arange(n_rows), np.diff(indptr))
-            self._diag = indices == self._rows + A.getOwnershipRange()[0]
+            self._diag = indices == self._rows + r0
             self._source = (indptr.copy(), indices.copy())
-            self._keep = None
-        outside = (self._keep is None
-                   or gather_kept(indptr, data, self._diag, self.drop_tol, self._keep, self._values))
+            self._source_keys = (self._rows + r0).astype(np.int64) * n_cols + np.asarray(indices, dtype=np.int64)
+            self._position = None
+        if self._keys is not None and self._position is None:
+            self._position = _positions(self._source_keys, self._keys)
+            self.remaps += 1
+        outside = (self._keys is None or self._position is None
+                   or scatter_kept(indptr, data, self._diag, self.drop_tol, self._position, self._values))
         if not self.comm.allreduce(bool(outside), op=MPI.LOR):
             self.P.setValuesCOO(self._values, addv=PETSc.InsertMode.INSERT_VALUES)  # type: ignore[arg-type]  # stubs: arrays, enums
             return False
-        kept = kept_entries(indptr, data, self._diag, self.drop_tol)
-        keep = kept if self._keep is None else (kept | self._keep)
-        if np.count_nonzero(keep) > self.grow_limit * np.count_nonzero(kept):
-            keep = kept
-        self._keep = keep
-        take = np.flatnonzero(keep)
-        rows = (self._rows[take] + A.getOwnershipRange()[0]).astype(PETSc.IntType)
-        self.P.setPreallocationCOO(rows, indices[take].astype(PETSc.IntType))  # type: ignore[arg-type]  # stubs: arrays
-        self._values = data[take]
+        kept = self._source_keys[kept_entries(indptr, data, self._diag, self.drop_tol)]  # sorted: CSR order
+        extra = pad() if pad is not None else None
+        extra = (np.zeros(0, np.int64), np.zeros(0, np.int64)) if extra is None else extra
+        ranges = np.array(A.getOwnershipRanges(), dtype=np.int64)
+        pr, pc = _exchange_to_owners(self.comm, np.asarray(extra[0], np.int64), np.asarray(extra[1], np.int64), ranges)
+        now = sorted_unique(np.concatenate([kept, pr * n_cols + pc]))
+        keys = now
+        if self._keys is not None:
+            sticky = sorted_unique(np.concatenate([self._keys, now]))
+            if len(sticky) <= self.grow_limit * len(now):
+                keys = sticky
+        self._keys = keys
+        self._position = _positions(self._source_keys, keys)
+        self._values = np.zeros(len(keys))
+        scatter_kept(indptr, data, self._diag, self.drop_tol, self._position, self._values)
+        rows, cols = (keys // n_cols).astype(PETSc.IntType), (keys % n_cols).astype(PETSc.IntType)
+        self.P.setPreallocationCOO(rows, cols)
         self.P.setValuesCOO(self._values, addv=PETSc.InsertMode.INSERT_VALUES)  # type: ignore[arg-type]  # stubs: arrays, enums
         self.rebuilds += 1
         return True
@@ -272,3 +299,11 @@ class NonzeroCopy:
         if self.P is not None:
             self.P.destroy()
             self.P = None
+
+
+def _positions(source_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
+    """Index of each of ``source_keys`` in the sorted ``keys`` (-1 where absent)."""
+    pos = np.searchsorted(keys, source_keys)
+    found = pos < len(keys)
+    found[found] = keys[pos[found]] == source_keys[found]
+    return np.where(found, pos, -1).astype(np.int64)
