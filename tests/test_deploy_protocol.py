@@ -111,14 +111,10 @@ def test_the_contact_tangents_of_the_full_device_come_with_its_residual(full_bra
     """With the full preset's tangent chunk every wire segment of the 2 x 72 device fits in one chunk, so the
     Jacobian reuses the residual's contact records (ContactOptions.tangent_with_residual)."""
     p = PRESETS["full"]
-    o = contact_options(p, wire_radius_mm=0.015)
+    o = contact_options(p)
     assert o.tangent_with_residual and o.tangent_chunk == p.contact_tangent_chunk
     assert o.geometric_tangent == p.contact_geometric_tangent and o.exclusion_ramp_mm == p.pole_contact_ramp_mm
-    assert contact_options(preset("full", contact_geometric_tangent=True),
-                           wire_radius_mm=0.015).geometric_tangent is True
-    assert o.factor_pad_mm == 0.0
-    assert contact_options(preset("full", factor_pad_wire_radii=2.0), wire_radius_mm=0.015).factor_pad_mm == \
-        pytest.approx(0.03)
+    assert contact_options(preset("full", contact_geometric_tangent=True)).geometric_tangent is True
     assert full_braid.mesh.topology.index_map(1).size_global < p.contact_tangent_chunk
     with pytest.raises(InputError, match="contact_tangent_chunk"):
         DeploymentParameters(contact_tangent_chunk=0)

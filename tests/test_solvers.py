@@ -623,99 +623,49 @@ def test_nonzero_copy_drops_zeros_and_round_off_and_rebuilds_only_for_new_entrie
 
 
 @pytest.mark.mpi
-def test_nonzero_copy_holds_its_pad_and_survives_a_grown_source(comm):
-    """A pad (couplings expected soon) is part of the copy's pattern at a rebuild, as zeros: the coupling
-    that comes on inside it needs no rebuild; a source re-preallocated with more entries is mapped onto
-    the copy, which keeps its pattern while every entry to keep has a place in it."""
+def test_nonzero_copy_survives_a_grown_source(comm):
+    """A source re-preallocated with more entries (as a Jacobian with new contact candidates) is mapped onto
+    the copy, which keeps its pattern while every entry to keep has a place in it, and is rebuilt when one
+    has not."""
     n_local = 4
     N = n_local * comm.size
     r0 = n_local * comm.rank
     far = (r0 + 3 + n_local) % N  # under MPI a column of another rank
 
-    def matrix(with_far):
+    def matrix(far_value, extra=None):
         A = PETSc.Mat().createAIJ(size=((n_local, N), (n_local, N)), nnz=(3, 3), comm=comm)
         A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
         for i in range(r0, r0 + n_local):
             A.setValue(i, i, 4.0)
-        if with_far is not None:
-            A.setValue(r0 + 1, far, with_far)
+        A.setValue(r0 + 1, far, far_value)
+        if extra is not None:
+            A.setValue(r0, (r0 + 2) % N, extra)
         A.assemble()
         return A
 
     def entries(M):
         return int(M.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)["nz_used"])
 
-    A = matrix(None)
+    A = matrix(2.5)
     c = NonzeroCopy(comm)
     P = c.create_like(A)
-    asked = []
-
-    def pad():  # on rank 0 only: the pair goes to the rank that owns its row
-        asked.append(1)
-        if comm.rank:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64)
-        rows = np.array([n_local * q + 1 for q in range(comm.size)], dtype=np.int64)
-        cols = np.array([(n_local * q + 3 + n_local) % N for q in range(comm.size)], dtype=np.int64)
-        return rows, cols
-
-    assert c.update(A, pad=pad) and len(asked) == 1
-    assert entries(P) == N + comm.size  # the diagonal and the pad's zeros
-    B = matrix(2.5)  # the source grew (as A re-preallocated with a new contact candidate), the coupling on
+    assert c.update(A) and entries(P) == N + comm.size
+    B = matrix(-1.5, extra=0.0)  # the source grew by an entry that is zero: mapped, the pattern kept
     c.invalidate()
-    assert not c.update(B, pad=pad) and len(asked) == 1 and c.remaps == 1
+    assert not c.update(B) and c.remaps == 1 and c.rebuilds == 1
     x = B.createVecRight()
     x.setArray(np.arange(r0, r0 + n_local, dtype=float) + 1.0)
     yb, yp = B.createVecLeft(), P.createVecLeft()
     B.mult(x, yb)
     P.mult(x, yp)
     assert np.allclose(yb.getArray(), yp.getArray())
-    C = matrix(None)
-    C.setValue(r0, (r0 + 2) % N, 1.0)  # a coupling outside the copy and its pad: rebuilt, the pad asked again
-    C.assemble()
+    C = matrix(-1.5, extra=1.0)  # the new entry comes on: it has no place in the copy, rebuilt
     c.invalidate()
-    assert c.update(C, pad=pad) and len(asked) == 2
+    assert c.update(C) and c.rebuilds == 2 and entries(P) == N + 2 * comm.size
     for M in (A, B, C):
         M.destroy()
     c.destroy()
 
-
-class _ClosingSprings(_Springs):
-    """:class:`_Springs` whose second spring comes on inside a solve (a contact closing at an iterate), with
-    a ``factor_pad`` that names it beforehand (``pad=False``: no pad)."""
-
-    def __init__(self, k, pairs, *, pad):
-        super().__init__(k, pairs)
-        self.pad, self.iterates = pad, 0
-
-    def prepare(self):
-        super().prepare()
-        self.iterates += 1
-        if self.iterates == 3 and self.n == 1:
-            self.add_spring()
-
-    def factor_pad(self):
-        return self._entries(self.all_pairs) if self.pad else None
-
-
-@pytest.mark.mpi
-def test_a_padded_factorized_copy_keeps_its_analysis_and_the_newton_iterates(comm):
-    """A spring that comes on inside a solve, as a contact: with the pad the factorized copy keeps its
-    pattern (one rebuild, at the solve's start, although the matrix grew), without it
-    the copy is rebuilt when the spring comes on; the Newton iterates are the same."""
-    runs = {}
-    for pad in (False, True):
-        solver, springs, (u0, u1) = _two_bars_with_springs(comm, lambda k, p: _ClosingSprings(k, p, pad=pad),
-                                                           f"t_pad{int(pad)}_")
-        rep = solver.solve()
-        assert springs.n == 2 and solver.pattern_updates == 1  # the matrix grew inside the solve
-        runs[pad] = (rep, [ui.x.array.copy() for ui in (u0, u1)], solver._nonzero.rebuilds)
-        solver.destroy()
-    (r0_, u_0, rebuilds_0), (r1_, u_1, rebuilds_1) = runs[False], runs[True]
-    assert rebuilds_0 == 2 and rebuilds_1 == 1
-    assert r0_.converged and r1_.converged and r0_.iterations == r1_.iterations
-    np.testing.assert_allclose(r1_.residual_norms, r0_.residual_norms, rtol=1e-10, atol=1e-14)
-    for a, b in zip(u_0, u_1):
-        np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-14)
 
 
 def test_factor_nonzeros_only_needs_an_aij_matrix():

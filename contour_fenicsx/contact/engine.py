@@ -440,46 +440,6 @@ class ContactContribution:
         self.stats["time_eval_s"] += t_eval
         self.stats["time_assembly_s"] += t_ins
 
-    def factor_pad(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """Global (row, col) pairs of the candidate pairs within ``options.factor_pad_mm`` of contact.
-
-        The nodes that the records would couple with every wire radius larger by half the pad (by the
-        whole pad against the wall): the couplings a contact closing by up to the pad brings. ``None``
-        when the pad is off. For the solver's factorized copy of the Jacobian.
-        """
-        m = float(self.options.factor_pad_mm)
-        if m <= 0:
-            return None
-        x, xn = self.x, self.xn
-        NP, NS = self.n_partner, self.n_slot
-        nodes = []
-        if self.options.wire_wire and len(self.cand_ww):
-            law = self.laws[WIRE_WIRE]
-            eps_l, kt, mu, st = law.kernel_parameters()
-            gx, gw = self._gauss[self.options.gauss_line]
-            r = K.eval_wire_wire_pieces(x, xn, self.piece_nodes, self.piece_coef, self.piece_wire,
-                                        self.piece_radius + 0.5 * m, self.piece_len0, self.piece_prev,
-                                        self.piece_next, self.cand_ww, gx, gw, law.penalty_point_N_per_mm, eps_l,
-                                        kt, mu, st, law.smoothing_mm, self._s_lo, self._s_hi, NP, NS, self.h_keys,
-                                        self.h_tau, 0, self.node_ww)
-            nodes.append(r[0])
-        for j, b in enumerate(self.walls):
-            eps, kt, mu, st = self.laws[WIRE_WALL].kernel_parameters()
-            gx, gw = self._gauss[self.options.gauss_wall]
-            single, blended = K.eval_wire_wall(x, xn, self.seg_nodes, self.seg_radius + m, self.seg_len0,
-                                               self.tri_nodes[j], 0.5 * b.thickness_mm, self.cand_wall[j], gx, gw,
-                                               eps, kt, mu, st, self.n_wires + j, NP, NS, self.h_keys, self.h_tau, 0,
-                                               self.laws[WIRE_WALL].smoothing_mm)
-            nodes += [single[0], blended[0]]
-        keys = []
-        for nd in nodes:
-            if len(nd):
-                k, big = K.record_node_pairs(nd)
-                keys.append((k // big) * self.n_nodes + k % big)
-        if not keys:
-            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-        return K.pattern_entries(sorted_unique(np.concatenate(keys)), self.n_nodes, self.node_dofs)
-
     def sparsity(self) -> tuple[np.ndarray, np.ndarray]:
         """Global (row, col) pairs of every candidate pair seen since the last reset."""
         return K.pattern_entries(self._pattern_keys, self.n_nodes, self.node_dofs)

@@ -54,12 +54,6 @@ class ContactOptions:
             any two bodies by the skin as the plain test does (a common
             translation brings no pair closer), but a device pushed along as
             a whole does not rebuild at every iteration.
-        factor_pad_mm: Couple, in the pattern of the solver's factorized
-            copy of the Jacobian, the nodes of every pair closer than this
-            to contact (as zeros until it touches; 0: none): a contact that
-            closes within a solve then finds its place there, and the
-            symbolic factorization is reused instead of redone (mm, >= 0).
-            It changes the factorized pattern only, not the equations.
         tangent_with_residual: Evaluate the tangent blocks together with
             the residual when every candidate list fits in one chunk of
             ``tangent_chunk`` slaves; the Jacobian at the same iterate then
@@ -83,11 +77,8 @@ class ContactOptions:
     geometric_tangent: bool = True
     tangent_with_residual: bool = True
     relative_rebuild: bool = False
-    factor_pad_mm: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.factor_pad_mm) and self.factor_pad_mm >= 0):
-            raise InputError(f"ContactOptions.factor_pad_mm must be >= 0 (0: no pad), got {self.factor_pad_mm!r}")
         if not (math.isfinite(self.exclusion_ramp_mm) and self.exclusion_ramp_mm >= 0):
             raise InputError(f"exclusion_ramp_mm must be >= 0 (0: on/off), got {self.exclusion_ramp_mm!r}")
         if self.skin_mm is not None and not (math.isfinite(self.skin_mm) and self.skin_mm > 0):

@@ -99,12 +99,11 @@ def contact_laws(params: DeploymentParameters, *, wire_radius_mm: float) -> Cont
     return laws
 
 
-def contact_options(params: DeploymentParameters, *, wire_radius_mm: float) -> ContactOptions:
+def contact_options(params: DeploymentParameters) -> ContactOptions:
     """The contact search and tangent options of a deployment.
 
     Args:
-        params: The deployment parameters (pole contact ramp, geometric tangent, tangent chunk, factor pad).
-        wire_radius_mm: The wire radius (the factor pad is in wire radii).
+        params: The deployment parameters (pole contact ramp, geometric tangent, tangent chunk).
 
     Returns:
         The contact options.
@@ -112,5 +111,4 @@ def contact_options(params: DeploymentParameters, *, wire_radius_mm: float) -> C
     return ContactOptions(exclusion_ramp_mm=params.pole_contact_ramp_mm,
                           geometric_tangent=params.contact_geometric_tangent,
                           tangent_chunk=params.contact_tangent_chunk,
-                          relative_rebuild=params.contact_relative_rebuild,
-                          factor_pad_mm=params.factor_pad_wire_radii * wire_radius_mm)
+                          relative_rebuild=params.contact_relative_rebuild)

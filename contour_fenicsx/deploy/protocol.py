@@ -189,7 +189,6 @@ FIELD_RANGES: dict[str, FieldRange] = {
     "distal_pole_tie_stiffness_N_per_mm": _number("a stiffness", "N/mm"),
     "contact_geometric_tangent": _switch(),
     "contact_relative_rebuild": _switch(),
-    "factor_pad_wire_radii": _number("a distance", "wire radii", zero=True),
     "wall_tangent_per_step": _switch(),
     "freeze_idle_wall": _switch(),
     "max_translation_update_wire_radii": _number("a distance", "wire radii", zero=True),
@@ -288,9 +287,6 @@ class DeploymentParameters:
         contact_geometric_tangent: Keep the gap-curvature term in the contact tangent (False: Gauss-Newton).
         contact_relative_rebuild: Rebuild the contact candidates by each pair type's relative motion, not each
             node's displacement (a device pushed as a whole keeps its lists; docs/contact.md).
-        factor_pad_wire_radii: Hold the contact pairs closer than this to touching, in wire radii, in the
-            pattern of the factorized Jacobian (as zeros), so that a contact closing within a Newton solve
-            reuses the symbolic factorization (0: none; the linear algebra only) [>= 0 wire radii].
         wall_tangent_per_step: Reuse the wall's Jacobian rows of a step's first Newton iteration (modified Newton).
         freeze_idle_wall: Hold the wall out of the Newton solves while it is at rest and untouched.
         max_translation_update_wire_radii: Cap on a vertex's translation per Newton iteration, wire radii (0: none)
@@ -361,7 +357,6 @@ class DeploymentParameters:
     distal_pole_tie_stiffness_N_per_mm: float = 150.0
     contact_geometric_tangent: bool = False
     contact_relative_rebuild: bool = False
-    factor_pad_wire_radii: float = 0.0
     wall_tangent_per_step: bool = True
     freeze_idle_wall: bool = True
     max_translation_update_wire_radii: float = 0.25

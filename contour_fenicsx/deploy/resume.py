@@ -67,8 +67,7 @@ REMOVED = frozenset({"equilibrium_residual_tol_N"})
 #: Parameters of the linear algebra alone (how the Newton systems are factorized, how the contact tangents are
 #: evaluated): they change no converged state beyond round-off, so a run may resume with other values at any
 #: stage.
-LINEAR_ALGEBRA_ONLY = frozenset({"mumps_ordering", "contact_tangent_chunk", "contact_relative_rebuild",
-                                 "factor_pad_wire_radii"})
+LINEAR_ALGEBRA_ONLY = frozenset({"mumps_ordering", "contact_tangent_chunk", "contact_relative_rebuild"})
 #: Safeguards and initial guesses of the Newton iterations (how far one iteration may move a wire vertex, where
 #: it starts): they change the path of the iterates, not the equations that a converged step satisfies, so a run
 #: may resume with other values at any stage. The change is logged.

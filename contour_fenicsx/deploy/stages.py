@@ -179,7 +179,7 @@ class StagePhysics(CheckpointedRun):
                             hub_path=hub_path, catheter_path=catheter_path,
                             max_penetration_mm=p.max_penetration_wire_radii * self.r_wire,
                             solver_options=solver_options(p, beam.default_solver_options(), wall=wall is not None),
-                            contact_options=contact_options(p, wire_radius_mm=self.r_wire),
+                            contact_options=contact_options(p),
                             pole_tie_stiffness_N_per_mm=p.distal_pole_tie_stiffness_N_per_mm if p.distal_pole_tie
                             else 0.0, **kw)
 

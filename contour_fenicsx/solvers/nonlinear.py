@@ -101,9 +101,6 @@ class Contribution(Protocol):
     # Optional: ``sparsity_growth(version) -> (rows, cols) | None``, the pairs :meth:`sparsity` gained since
     # :attr:`pattern_version` was ``version`` (``None``: it may have lost some too). The solver then merges
     # those into its matrix's pattern instead of rebuilding it from the whole :meth:`sparsity`.
-    # Optional: ``factor_pad() -> (rows, cols) | None``, global pairs not coupled now that the factorized copy
-    # of the Jacobian (``SolverOptions.factor_nonzeros_only``) should hold anyway, as zeros (e.g. contact pairs
-    # about to touch): asked when that copy's pattern is rebuilt, so that it survives more iterations.
 
 
 def _as_list(x: Any) -> list[Any]:
@@ -410,21 +407,12 @@ class NonlinearSolver:
             self._jacobian(x, A)
             if self._nonzero is not None and P.handle != A.handle:
                 t0 = time.perf_counter()
-                if self._nonzero.update(A, pad=self._factor_pad):
+                if self._nonzero.update(A):
                     self.snes.getKSP().getPC().reset()
                 self._timers["jac"] += time.perf_counter() - t0
         except Exception as exc:
             self._callback_error = exc
             raise
-
-    def _factor_pad(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """The couplings the contributions expect soon (global (rows, cols)), for the factorized copy's pattern."""
-        pads = [c.factor_pad() for c in self.contributions if hasattr(c, "factor_pad")]
-        pads = [p for p in pads if p is not None]
-        if not pads:
-            return None
-        return (np.concatenate([np.asarray(r, dtype=np.int64) for r, _ in pads]),
-                np.concatenate([np.asarray(c, dtype=np.int64) for _, c in pads]))
 
     def _residual(self, x: PETSc.Vec, b: PETSc.Vec) -> None:
         t0 = time.perf_counter()

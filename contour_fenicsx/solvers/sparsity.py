@@ -11,7 +11,7 @@ indices. It is rebuilt only when a contribution's pattern changes.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import dolfinx.fem.petsc
 import numpy as np
@@ -179,12 +179,10 @@ class NonzeroCopy:
     diagonal and the entries larger than ``drop_tol`` times the largest of
     their row, now or at any update since its pattern was last built (entries
     at round-off level come and go between iterates and would force a rebuild
-    at each), and the entries of a *pad*: couplings its owner expects soon
-    (contact pairs about to touch), zero until then. Its pattern is a set of
-    global (row, column) pairs, independent of the source's: a source whose
-    pattern grew (new contact candidates) is mapped onto it again, and the
-    copy keeps its pattern, and so its symbolic factorization, as long as
-    every entry to keep has a place in it. It is rebuilt when an entry to
+    at each). Its pattern is a set of global (row, column) pairs, independent
+    of the source's: a source whose pattern grew (new contact candidates) is
+    mapped onto it again, and the copy keeps its pattern, and so its symbolic
+    factorization, as long as every entry to keep has a place in it. It is rebuilt when an entry to
     keep appears outside it, and at the first update after :meth:`restart`.
 
     Args:
@@ -193,7 +191,7 @@ class NonzeroCopy:
             left out (round-off: their effect on the factors is below the
             factorization's own).
         grow_limit: When the sticky pattern holds more than this many times
-            the entries kept now (pad included), a rebuild starts afresh from those.
+            the entries kept now, a rebuild starts afresh from those.
     """
 
     def __init__(self, comm: MPI.Comm, *, drop_tol: float = 1e-14, grow_limit: float = 1.25) -> None:
@@ -238,7 +236,7 @@ class NonzeroCopy:
         self._keys = None
         return self.P
 
-    def update(self, A: PETSc.Mat, *, pad: Callable[[], Pairs | None] | None = None) -> bool:
+    def update(self, A: PETSc.Mat) -> bool:
         """Copy ``A``'s entries into :attr:`P` (collective); True when the pattern of ``P`` was rebuilt.
 
         ``P`` is filled in coordinate form (``setPreallocationCOO`` at a rebuild, ``setValuesCOO``
@@ -246,11 +244,6 @@ class NonzeroCopy:
         PETSc, not a ``MatSetValues`` per row. ``A``'s own pattern is taken to be the one of the
         last update while its row pointers are: whoever re-preallocates ``A`` calls
         :meth:`invalidate` (a grown pattern changes the row pointers anyway).
-
-        Args:
-            A: The source matrix.
-            pad: Called at a rebuild only: global (row, column) pairs, on any rank, that the new
-                pattern holds as well (``None``: none).
         """
         assert self.P is not None, "create_like() first"
         indptr, indices, data = A.getValuesCSR()
@@ -274,11 +267,7 @@ class NonzeroCopy:
             self.P.setValuesCOO(self._values, addv=PETSc.InsertMode.INSERT_VALUES)  # type: ignore[arg-type]  # stubs: arrays, enums
             return False
         kept = self._source_keys[kept_entries(indptr, data, self._diag, self.drop_tol)]  # sorted: CSR order
-        extra = pad() if pad is not None else None
-        extra = (np.zeros(0, np.int64), np.zeros(0, np.int64)) if extra is None else extra
-        ranges = np.array(A.getOwnershipRanges(), dtype=np.int64)
-        pr, pc = _exchange_to_owners(self.comm, np.asarray(extra[0], np.int64), np.asarray(extra[1], np.int64), ranges)
-        now = sorted_unique(np.concatenate([kept, pr * n_cols + pc]))
+        now = sorted_unique(kept)
         keys = now
         if self._keys is not None:
             sticky = sorted_unique(np.concatenate([self._keys, now]))
