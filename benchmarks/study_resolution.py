@@ -82,7 +82,7 @@ def plot(result: dict, path: Path) -> None:
     for e in edges:
         sel = sorted((r for r in runs if (r.get("wall_edge_length_mm") or 0.0) == e), key=lambda r: r["wires_per_layer"])
         n = [r["wires_per_layer"] for r in sel]
-        lab = "case mesh" if e == 0.0 else f"wall edge {e:g} mm"
+        lab = "the preset's wall mesh" if e == 0.0 else f"wall edge {e:g} mm"
         for ax, (k, name) in zip(axes.flat[:6], PLOTTED, strict=True):
             ax.plot(n, [r.get(k, math.nan) for r in sel], "o-", label=lab)
             ax.set_xlabel("wires per layer")
