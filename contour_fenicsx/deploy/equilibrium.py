@@ -1,7 +1,7 @@
 """When a deployed device is in equilibrium: a criterion scaled by the device's own wires.
 
 A seated device is in equilibrium when every part of :class:`EquilibriumCheck`
-holds (docs/deploy.md, "Equilibrium of the seat"):
+holds (docs/deploy.md, "Equilibrium"):
 
 * **local force balance**: the largest out-of-balance force at one free node
   (the 3-vector of the static residual's translational rows, wire and wall
