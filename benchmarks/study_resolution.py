@@ -36,6 +36,8 @@ from _provenance import git_commit  # benchmarks/_provenance.py (scripts run fro
 from _studies import deploy, log_tail, run_metrics  # benchmarks/_studies.py
 from mpi4py import MPI
 
+from contour_fenicsx.io.results import atomic_write_json
+
 #: Metrics of each run that the study keeps in its table (all of metrics.json is kept too).
 KEYS = ("eta_cov", "g_max_mm", "A_contact_final_mm2", "u_tip_final_mm", "u_tip_axial_final_mm",
         "hub_height_above_neck_mm", "max_penetration_wire_radii", "max_penetration_mm", "residual_norm_final",
@@ -175,9 +177,7 @@ def main() -> None:
                       k: growth_exponent([r["wires_per_layer"] for r in done], [r["cost"][k] for r in done])
                       for k in ("wall_time_s", "newton_iterations", "s_per_iteration", "steps")}}
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = args.out.with_suffix(".tmp")
-        tmp.write_text(json.dumps(result, indent=1))
-        tmp.replace(args.out)
+        atomic_write_json(args.out, result)
         png = args.plot or args.out.with_suffix(".png")
         plot(result, png)
         print(f"wrote {args.out} and {png}")
