@@ -53,3 +53,18 @@ def scatter_kept(indptr: np.ndarray, data: np.ndarray, diag: np.ndarray, drop_to
             elif diag[k] or abs(data[k]) > lim:
                 outside = True
     return outside
+
+
+@numba.njit(cache=True)
+def merge_positions(source_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
+    """Index of each of the ascending ``source_keys`` in the ascending ``keys`` (-1 where absent): one merge pass."""
+    out = np.full(len(source_keys), -1, dtype=np.int64)
+    j = 0
+    n = len(keys)
+    for i in range(len(source_keys)):
+        s = source_keys[i]
+        while j < n and keys[j] < s:
+            j += 1
+        if j < n and keys[j] == s:
+            out[i] = j
+    return out

@@ -18,7 +18,7 @@ import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from contour_fenicsx.solvers._sparsity_kernels import kept_entries, scatter_kept
+from contour_fenicsx.solvers._sparsity_kernels import kept_entries, merge_positions, scatter_kept
 from contour_fenicsx.solvers.layout import BlockLayout
 
 #: Compiled block Jacobian forms, as for ``dolfinx.fem.petsc.create_matrix`` (``None`` blocks allowed).
@@ -291,7 +291,12 @@ class NonzeroCopy:
 
 
 def _positions(source_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
-    """Index of each of ``source_keys`` in the sorted ``keys`` (-1 where absent)."""
+    """Index of each of ``source_keys`` in the sorted ``keys`` (-1 where absent).
+
+    A CSR source's keys ascend (rows in order, sorted columns): then one merge pass; else a binary search.
+    """
+    if len(source_keys) < 2 or bool(np.all(source_keys[1:] > source_keys[:-1])):
+        return merge_positions(source_keys, keys)
     pos = np.searchsorted(keys, source_keys)
     found = pos < len(keys)
     found[found] = keys[pos[found]] == source_keys[found]
