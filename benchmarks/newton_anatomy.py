@@ -24,6 +24,9 @@ for the window (diagnostics, not package options):
 * ``--hybrid RHO``: the Gauss-Newton contact tangent until the residual has fallen below ``RHO`` times the
   step's first and the last iterate reduced it, then the full one (with the gap-curvature term) for the rest
   of the solve, back to Gauss-Newton for good if a full-tangent iterate raises the residual;
+* ``--local-cap``: the translation cap applied to each wire vertex on its own (its translation and rotation
+  scaled to the cap, the other vertices' updates left whole) instead of scaling the whole update by the worst
+  vertex (``translation_cap="vertex"`` only);
 * ``--shift C``: regularized Newton, ``(J + s I_t) dx = -F`` with ``s = C (f / 0.1 N)^E 0.1 N / r`` on the
   wire translations, ``f`` the largest nodal force of the iterate, ``r`` the wire radius, ``E`` from
   ``--shift-exponent`` (1: the shift vanishes with the residual, as in Levenberg-Marquardt methods).
@@ -160,11 +163,42 @@ def _patch_shift(c: float, exponent: float, radius_mm: float, stats: dict) -> No
     NL.NonlinearSolver._residual, NL.NonlinearSolver._jacobian = p_residual, p_jacobian
 
 
+def _patch_local_cap(stats: dict) -> None:
+    """Each wire vertex's translation capped on its own (its rotation scaled alike), instead of the whole update."""
+
+    def p_update_scale(self, y):
+        body = self.wires
+        own = body.n_owned_nodes
+        if getattr(self, "_anatomy_rows", None) is None:
+            lo = y.getOwnershipRange()[0]
+            k = next(i for i, ui in enumerate(self.solver.u) if ui is self.beam.w)
+            gi = self.solver.layout.global_index[k]
+            dofs = body.node_dofs[:own]
+            self._anatomy_rows = ((gi[dofs] - lo).astype(np.int64), (gi[dofs + 3] - lo).astype(np.int64),
+                                  self.contact.body_node_ids(body)[:own])
+        trans, rot, gid = self._anatomy_rows
+        near = self.contact.nodes_near_contact()[gid]
+        limit = np.where(near, self.max_translation_update_mm, self.free_translation_update_mm)
+        with y as a:
+            d = np.linalg.norm(a[trans], axis=1)
+            f = np.minimum(1.0, limit / np.maximum(d, 1e-300))
+            cut = f < 1.0
+            a[trans[cut]] *= f[cut, None]
+            a[rot[cut]] *= f[cut, None]
+        stats["vertices_capped"] += int(cut.sum())
+        stats["updates_with_a_capped_vertex"] += int(cut.any())
+        return 1.0
+
+    S.DeviceSystem.update_scale = p_update_scale
+
+
 def window(args: argparse.Namespace) -> dict:
     stats: dict[str, Any] = {"back_to_gauss_newton": 0, "full_tangent_jacobians": 0, "gauss_newton_jacobians": 0,
-                             "shifts_N_per_mm": []}
+                             "shifts_N_per_mm": [], "vertices_capped": 0, "updates_with_a_capped_vertex": 0}
     if args.hybrid is not None:
         _patch_hybrid(args.hybrid, stats)
+    if args.local_cap:
+        _patch_local_cap(stats)
     sink = _WindowSink("blooming", args.window)
     dep = _deployment(args, sink)
     sink.dep = dep
@@ -195,7 +229,8 @@ def window(args: argparse.Namespace) -> dict:
            "final_residual_N": {"p10": float(np.percentile(final, 10)), "median": float(np.median(final)),
                                 "p90": float(np.percentile(final, 90)), "max": float(final.max()),
                                 "above_1e-3": int((final > 1e-3).sum())} if len(final) else None,
-           "prototype": {"hybrid_rho": args.hybrid, "shift_c": args.shift, "shift_exponent": args.shift_exponent},
+           "prototype": {"hybrid_rho": args.hybrid, "shift_c": args.shift, "shift_exponent": args.shift_exponent,
+                         "local_cap": bool(args.local_cap)},
            "prototype_stats": {k: (v if k != "shifts_N_per_mm" else
                                    ([float(q) for q in np.percentile(v, [10, 50, 90])] if v else None))
                                for k, v in stats.items()},
@@ -305,6 +340,7 @@ def main() -> None:
     pw.add_argument("--hybrid", type=float, default=None, metavar="RHO")
     pw.add_argument("--shift", type=float, default=None, metavar="C")
     pw.add_argument("--shift-exponent", type=float, default=1.0)
+    pw.add_argument("--local-cap", action="store_true", help="cap each vertex on its own (translation cap 'vertex')")
     sub.choices["fd"].add_argument("--iterations", type=int, default=10)
     args = ap.parse_args()
     if MPI.COMM_WORLD.size != 1:
