@@ -269,6 +269,135 @@ def test_a_crossing_of_bent_wires_with_an_indefinite_start_is_found():
     assert err < 1e-6
 
 
+def _random_walks(rng, n_wires=8, n_seg=20, h=0.25, turn_deg=20.0, box=1.5, r=0.1):
+    """Persistent random walks kept in a box (the wires of a random network, as ``bench_contact.py``'s), pieces and
+    the candidate pairs of pieces of different wires whose chords lie within 2 (r_s + r_t) + 0.1 mm: more than
+    the kernel's chord tests keep. Sorted by slave and master wire, the master pieces of a wire shuffled."""
+    xs, seg, wire = [], [], []
+    for w in range(n_wires):
+        p = rng.uniform(0, box, 3)
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        pts = [p]
+        for _ in range(n_seg):
+            d = d + rng.normal(0, np.radians(turn_deg), 3)
+            d = np.where((p + h * d < 0) | (p + h * d > box), -d, d)  # turn back at the box's faces
+            d /= np.linalg.norm(d)
+            p = p + h * d
+            pts.append(p)
+        base = sum(len(q) for q in xs)
+        xs.append(np.array(pts))
+        seg += [[base + i, base + i + 1] for i in range(n_seg)]
+        wire += [w] * n_seg
+    x = np.vstack(xs)
+    seg, wire = np.array(seg), np.array(wire)
+    _, prev, nxt, _ = K.order_wires(seg, wire, len(x))
+    P = K.build_pieces(seg, wire, prev, nxt, np.full(len(seg), r), x)
+    pn, pc, pw = P[0], P[1], P[2]
+    a = np.array([K._piece_eval(x, pn[i], pc[i], 0.0)[0] for i in range(len(pn))])
+    b = np.array([K._piece_eval(x, pn[i], pc[i], 1.0)[0] for i in range(len(pn))])
+    rows = []
+    for i in range(len(pn)):
+        for w in range(n_wires):
+            js = [j for j in np.flatnonzero(pw == w) if w != pw[i]
+                  and K.segment_segment_closest(a[i], b[i], a[j], b[j])[2] < (4 * r + 0.1) ** 2]
+            rows += [[i, j] for j in rng.permutation(js)]
+    return x, P, np.array(rows, dtype=np.int64).reshape(-1, 2)
+
+
+def _piece_at(x, nodes, coef, u):
+    """A piece's point and tangent at u (numpy)."""
+    c = coef[:, 0] + coef[:, 1] * u + coef[:, 2] * u * u
+    c1 = coef[:, 1] + 2.0 * coef[:, 2] * u
+    return c @ x[nodes], c1 @ x[nodes]
+
+
+def _blend_weight(ts, tt):
+    """w(angle) of two tangents: 1 for cos^2 <= ``S_LO`` (20 degrees), 0 for cos^2 >= ``S_HI`` (10), a smoothstep
+    between (as the kernels)."""
+    c2 = (ts @ tt) ** 2 / ((ts @ ts) * (tt @ tt))
+    if c2 <= S_LO:
+        return 1.0
+    if c2 >= S_HI:
+        return 0.0
+    q = (S_HI - c2) / (S_HI - S_LO)
+    return q * q * (3.0 - 2.0 * q)
+
+
+def _nearest_stationary(x, nodes, coef, p):
+    """The stationary point v in [0, 1) of |p - B(v)|^2 nearest to p (a cubic's real roots), or None."""
+    A = np.array([coef[:, j] @ x[nodes] for j in range(3)])  # B = A0 + A1 v + A2 v^2
+    q = p - A[0]
+    roots = np.roots([-2.0 * A[2] @ A[2], -3.0 * A[1] @ A[2], 2.0 * q @ A[2] - A[1] @ A[1], q @ A[1]])
+    best = None
+    for v in roots[np.abs(roots.imag) < 1e-9].real:
+        if 0.0 <= v < 1.0:
+            dd = np.linalg.norm(p - _piece_at(x, nodes, coef, v)[0])
+            if best is None or dd < best[0]:
+                best = (dd, v)
+    return best
+
+
+def _reference_wire_wire(x, P, cand):
+    """The contact points of eval_wire_wire_pieces by their definition, candidate by candidate (no chord tests):
+    per slave, its point contacts in candidate order (closest points interior to both pieces, nearer than
+    r_s + r_t, w > 0), then per Gauss point and master wire the nearest master piece's projection (nearer than
+    r_s + r_t, w < 1). Returns (kind, slave, master, slot) and (gap, x, y, z of the slave point) per point."""
+    pn, pc, pw, prad = P[0], P[1], P[2], P[8]
+    keys, vals = [], []
+    for s in dict.fromkeys(cand[:, 0].tolist()):
+        ts_ = cand[cand[:, 0] == s, 1]
+        for t in ts_:
+            ok, u, v = K._pieces_closest(x, pn[s], pc[s], pn[t], pc[t])
+            if not ok or not (0.0 <= u < 1.0 and 0.0 <= v < 1.0):
+                continue
+            (bs, ts), (bt, tt) = _piece_at(x, pn[s], pc[s], u), _piece_at(x, pn[t], pc[t], v)
+            dist = np.linalg.norm(bs - bt)
+            if 0.0 < dist < prad[s] + prad[t] and _blend_weight(ts, tt) > 0.0:
+                keys.append((K.KIND_POINT, s, t, 0))
+                vals.append([dist - prad[s] - prad[t], *bs])
+        for gi, g in enumerate(GX):
+            xs, ts = _piece_at(x, pn[s], pc[s], g)
+            for w in dict.fromkeys(pw[ts_].tolist()):
+                near = [(*p, t) for t in ts_[pw[ts_] == w] if (p := _nearest_stationary(x, pn[t], pc[t], xs))]
+                if not near:
+                    continue
+                dist, v, t = min(near)
+                if dist < prad[s] + prad[t] and _blend_weight(ts, _piece_at(x, pn[t], pc[t], v)[1]) < 1.0:
+                    keys.append((K.KIND_LINE, s, t, 1 + gi))
+                    vals.append([dist - prad[s] - prad[t], *xs])
+    return keys, np.array(vals).reshape(-1, 4)
+
+
+@pytest.mark.parametrize("case", ["random-0", "random-1", "random-2", "curved-15", "curved-30", "bent"])
+def test_wire_wire_records_match_a_candidate_by_candidate_reference(case):
+    """The geometry pass (chord tests, one pass over the candidates) keeps every contact point of the
+    definition, in the documented order, at the same parameters; the records' forces are those of a
+    kernel call per slave piece (each slave's records depend on its candidates alone)."""
+    if case.startswith("random"):
+        x, P, cand = _random_walks(np.random.default_rng(int(case[-1])))
+    elif case == "bent":
+        x = BENT_CROSSING
+        seg, wire = np.array([[0, 1], [1, 2], [3, 4], [4, 5]]), np.array([0, 0, 1, 1])
+        _, prev, nxt, _ = K.order_wires(seg, wire, len(x))
+        P = K.build_pieces(seg, wire, prev, nxt, np.full(4, 0.015), x)
+        cand = np.array([[i, j] for i in range(len(P[0])) for j in range(len(P[0])) if P[2][i] == 0 and P[2][j] == 1])
+    else:
+        x, P, cand = _curved_crossing(float(case[-2:]), 0.02)
+    xn = x + np.random.default_rng(1).normal(0, 0.002, x.shape)
+    rec = _wire_wire(x, P, cand, True, xn)
+    keys, vals = _reference_wire_wire(x, P, cand)
+    kinds = rec[4][:, K.II_KIND]
+    assert len(keys) > 0 and (case != "random-0" or {K.KIND_POINT, K.KIND_LINE} <= set(kinds.tolist()))
+    assert [tuple(r) for r in rec[4][:, [K.II_KIND, K.II_SLAVE, K.II_MASTER, K.II_SLOT]].tolist()] == keys
+    got = rec[3][:, [K.FI_GAP, K.FI_POINT, K.FI_POINT + 1, K.FI_POINT + 2]]
+    np.testing.assert_allclose(got, vals, rtol=0, atol=1e-12)
+    # forces and tangents: one call per slave piece gives the same records, row for row
+    parts = [_wire_wire(x, P, cand[cand[:, 0] == s], True, xn) for s in dict.fromkeys(cand[:, 0].tolist())]
+    for i, name in enumerate(RECORD_FIELDS):
+        np.testing.assert_array_equal(rec[i], np.concatenate([p[i] for p in parts]), err_msg=name)
+
+
 def _wall_case(which, rng):
     if which == "groove":
         kink = 0.15

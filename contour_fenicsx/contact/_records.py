@@ -4,8 +4,10 @@ Every evaluation kernel returns record sets ``(nodes, R, J, fi, ii, keys)``:
 ``nodes`` (n, K) the contact nodes of each point (-1 where unused), ``R``
 (n, 3K) and ``J`` (n, 3K, 3K) its residual and tangent over those nodes,
 ``fi`` (n, N_FINFO) and ``ii`` (n, N_IINFO) the float and integer columns
-named below, ``keys`` the history key of each point. Kernels count the
-active points in a first sweep, allocate, and fill in a second one.
+named below, ``keys`` the history key of each point. The wall and obstacle
+kernels count the active points in a first sweep, allocate, and fill in a
+second one; the wire-wire kernel lists its active points in one geometry
+pass, allocates, and fills in their records.
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ from numba import njit
 
 from contour_fenicsx.contact._closest import _clamp01, _closest_geometry, segment_segment_closest
 from contour_fenicsx.contact._laws import _penalty_friction, _slip_increment
-from contour_fenicsx.contact._pieces import _chord, _piece_coeffs, _piece_eval
+from contour_fenicsx.contact._pieces import _chord, _piece_coeffs
 from contour_fenicsx.contact._records import FI_ZONE, KIND_LINE, KIND_POINT, _alloc, _history, _slave_run_end, _store
 
 
@@ -38,25 +38,53 @@ def _pieces_closest(x, ns, cs, nt, ct):
 
     Returns (ok, u, v): ok False for nearly parallel pieces (line contact
     takes over there), when the iteration leaves a neighbourhood of the
-    pieces or does not converge.
+    pieces or does not converge. The iteration itself is :func:`_closest_params`.
     """
-    a0, a1, _ = _chord(x, ns, cs)
-    b0, b1, _ = _chord(x, nt, ct)
-    u, v, _ = segment_segment_closest(a0, a1, b0, b1)
+    As = np.zeros((3, 3))
+    At = np.zeros((3, 3))
+    _power_form(x, ns, cs, As)
+    _power_form(x, nt, ct, At)
+    return _closest_params(As, At, As[0] + As[1] + As[2], At[0] + At[1] + At[2])
+
+
+@njit(cache=True)
+def _closest_params(As, At, a1, b1):
+    """:func:`_pieces_closest` of two pieces in powers of the parameter (:func:`_power_form`).
+
+    ``a1``, ``b1``: the pieces' ends B(1) (their chords start at ``As[0]``,
+    ``At[0]``). Scalar arithmetic (no temporaries): the geometry pass of
+    :func:`eval_wire_wire_pieces` runs it on every candidate pair that the
+    chord test keeps. d = B_s(u) - B_t(v) is taken as (B_s(0) - B_t(0)) plus
+    the pieces' shapes: as the difference of two positions far from the
+    origin (16 mm on the full device) its rounding kept some Newton steps
+    of a converged crossing above the 1e-13 tolerance, and the crossing was
+    lost.
+    """
+    u, v, _ = segment_segment_closest(As[0], a1, At[0], b1)
     for it in range(60):
-        Bs, Bs1, Bs2 = _piece_eval(x, ns, cs, u)
-        Bt, Bt1, Bt2 = _piece_eval(x, nt, ct, v)
-        d = Bs - Bt
-        F0 = d @ Bs1
-        F1 = -(d @ Bt1)
-        G00 = Bs1 @ Bs1
-        G11 = Bt1 @ Bt1
-        H01 = -(Bs1 @ Bt1)
+        F0 = 0.0
+        F1 = 0.0
+        G00 = 0.0
+        G11 = 0.0
+        H01 = 0.0
+        ds2 = 0.0
+        dt2 = 0.0
+        for r in range(3):
+            s1 = As[1, r] + 2.0 * u * As[2, r]
+            t1 = At[1, r] + 2.0 * v * At[2, r]
+            d = (As[0, r] - At[0, r]) + u * (As[1, r] + u * As[2, r]) - v * (At[1, r] + v * At[2, r])
+            F0 += d * s1
+            F1 -= d * t1
+            G00 += s1 * s1
+            G11 += t1 * t1
+            H01 -= s1 * t1
+            ds2 += 2.0 * d * As[2, r]
+            dt2 += 2.0 * d * At[2, r]
         gdet = G00 * G11 - H01 * H01
         if gdet <= 1e-12 * G00 * G11:
             return False, u, v
-        H00 = G00 + d @ Bs2
-        H11 = G11 - d @ Bt2
+        H00 = G00 + ds2
+        H11 = G11 - dt2
         det = H00 * H11 - H01 * H01
         if H00 > 0.0 and det > 0.1 * gdet:  # Newton
             du = -(H11 * F0 - H01 * F1) / det
@@ -78,22 +106,32 @@ def _pieces_closest(x, ns, cs, nt, ct):
 
 
 @njit(cache=True)
-def _piece_project(x, xs, nt, ct):
-    """Closest point v of piece (nt, ct) to the point xs (from the chord's).
+def _project_params(At, b1, xs):
+    """Closest point v of a piece in powers of the parameter to the point ``xs`` (from the chord's).
 
     Newton where the second derivative of the squared distance is positive,
     Gauss-Newton (``Bt'.Bt'``) where it is not (see :func:`_pieces_closest`);
-    the stationary point must not be degenerate.
+    the stationary point must not be degenerate. ``b1``: the piece's end
+    B(1). Scalar arithmetic.
     """
-    b0, b1, _ = _chord(x, nt, ct)
-    e = b1 - b0
-    v = _clamp01(((xs - b0) @ e) / (e @ e))
+    ee = 0.0
+    pe = 0.0
+    for r in range(3):
+        e = b1[r] - At[0, r]
+        ee += e * e
+        pe += (xs[r] - At[0, r]) * e
+    v = _clamp01(pe / ee)
     for it in range(60):
-        Bt, Bt1, Bt2 = _piece_eval(x, nt, ct, v)
-        d = xs - Bt
-        f = -(d @ Bt1)
-        g = Bt1 @ Bt1
-        h = g - d @ Bt2
+        f = 0.0
+        g = 0.0
+        dt2 = 0.0
+        for r in range(3):
+            t1 = At[1, r] + 2.0 * v * At[2, r]
+            d = (xs[r] - At[0, r]) - v * (At[1, r] + v * At[2, r])  # xs - B_t(0) first, as in _closest_params
+            f -= d * t1
+            g += t1 * t1
+            dt2 += 2.0 * d * At[2, r]
+        h = g - dt2
         dv = -f / h if h > 0.1 * g else -f / g
         if abs(dv) > 0.5:
             dv = 0.5 * dv / abs(dv)
@@ -121,18 +159,28 @@ def _tangent(X, cp):
     """Tangent sum_k cp_k X_k of a piece at a parameter (cp: the coefficients' derivatives)."""
     T = np.zeros(3)
     for k in range(3):
-        T += cp[k] * X[k]
+        for a in range(3):
+            T[a] += cp[k] * X[k, a]
     return T
 
 
 @njit(cache=True)
 def _cos2(Ts, Tt):
     """cos^2 of the angle between two tangents and its gradients with respect to them."""
-    l1 = Ts @ Ts
-    l2 = Tt @ Tt
-    b = Ts @ Tt
+    l1 = 0.0
+    l2 = 0.0
+    b = 0.0
+    for a in range(3):
+        l1 += Ts[a] * Ts[a]
+        l2 += Tt[a] * Tt[a]
+        b += Ts[a] * Tt[a]
     s = b * b / (l1 * l2)
-    return s, 2.0 * b * Tt / (l1 * l2) - 2.0 * s * Ts / l1, 2.0 * b * Ts / (l1 * l2) - 2.0 * s * Tt / l2
+    gs = np.empty(3)
+    gt = np.empty(3)
+    for a in range(3):
+        gs[a] = 2.0 * b * Tt[a] / (l1 * l2) - 2.0 * s * Ts[a] / l1
+        gt[a] = 2.0 * b * Ts[a] / (l1 * l2) - 2.0 * s * Tt[a] / l2
+    return s, gs, gt
 
 
 @njit(cache=True)
@@ -146,8 +194,11 @@ def _param_gradient(dc, cp, off):
     g = np.zeros(dc.shape[1])
     for k in range(3):
         nrm += cp[k] * cp[k]
-        g += cp[k] * dc[off + k]
-    return g / nrm
+        for col in range(dc.shape[1]):
+            g[col] += cp[k] * dc[off + k, col]
+    for col in range(dc.shape[1]):
+        g[col] /= nrm
+    return g
 
 
 @njit(cache=True)
@@ -174,8 +225,13 @@ def _angle_weight_tangents(Xs, cs1, cs2, Ps, Xt, ct1, ct2, Pt, s_lo, s_hi, want_
         for a in range(3):
             dw[3 * k + a] += dwds * cs1[k] * gs[a]
             dw[9 + 3 * k + a] += dwds * ct1[k] * gt[a]
-    cs_ = dwds * (gs @ Ss)
-    ct_ = dwds * (gt @ St)
+    gS = 0.0
+    gT = 0.0
+    for a in range(3):
+        gS += gs[a] * Ss[a]
+        gT += gt[a] * St[a]
+    cs_ = dwds * gS
+    ct_ = dwds * gT
     for col in range(18):
         dw[col] += cs_ * Ps[col] + ct_ * Pt[col]
     return w, dw
@@ -204,20 +260,29 @@ def _zone_weight(node_w, nodes, c, c1):
 # pieces of one contact pair: slave piece s (nodes 0-2), master piece t (nodes 3-5)
 # --------------------------------------------------------------------------
 @njit(cache=True)
-def _pair_frame(x, ns_, cs_, u, nt_, ct_, v, Xl, s_lo, s_hi, no_p):
-    """Node positions of a piece pair (into ``Xl``), both pieces' coefficients at (u, v) and the blend weight.
+def _pair_frame(x, ns_, cs_, u, nt_, ct_, v, Xl):
+    """Node positions of a piece pair (into ``Xl``) and both pieces' coefficients at (u, v).
 
-    Returns (cu, cu1, cu2, cv, cv1, cv2, w): the coefficients and their first
-    and second parameter derivatives, and the point-contact weight w(angle)
-    (without its gradient).
+    Returns (cu, cu1, cu2, cv, cv1, cv2): the coefficients and their first
+    and second parameter derivatives.
     """
     for q in range(3):
-        Xl[q] = x[ns_[q]]
-        Xl[3 + q] = x[nt_[q]]
+        for r in range(3):
+            Xl[q, r] = x[ns_[q], r]
+            Xl[3 + q, r] = x[nt_[q], r]
     cu, cu1, cu2 = _piece_coeffs(cs_, u)
     cv, cv1, cv2 = _piece_coeffs(ct_, v)
-    w, _ = _angle_weight_tangents(Xl[0:3], cu1, cu2, no_p, Xl[3:6], cv1, cv2, no_p, s_lo, s_hi, False)
-    return cu, cu1, cu2, cv, cv1, cv2, w
+    return cu, cu1, cu2, cv, cv1, cv2
+
+
+@njit(cache=True)
+def _frame_point(Xl, cu):
+    """The slave piece's point sum_k cu_k X_k (as :func:`_piece_eval`) from :func:`_pair_frame`'s ``Xl``."""
+    B = np.zeros(3)
+    for k in range(3):
+        for r in range(3):
+            B[r] += cu[k] * Xl[k, r]
+    return B
 
 
 @njit(cache=True)
@@ -248,30 +313,6 @@ def _pair_geometry(xn, ns_, nt_, Xl, Xnl, nodes6, cu, cu1, cu2, cv, cv1, cv2, P,
 
 
 @njit(cache=True)
-def _point_closest(x, ns_, cs_, rs, sa0, sa1, sdev, nt_, ct_, rt, tb0, tb1, tdev):
-    """Point contact of two pieces: their closest points (u, v), interior to both, if they penetrate.
-
-    A cheap rejection first: the chords' distance minus the curves'
-    deviation from them. Returns (ok, u, v, B_s(u), contact distance r_s + r_t).
-    """
-    off = rs + rt
-    _, _, dch = segment_segment_closest(sa0, sa1, tb0, tb1)
-    lim = off + sdev + tdev
-    if dch >= lim * lim:
-        return False, 0.0, 0.0, sa0, off
-    ok, u, v = _pieces_closest(x, ns_, cs_, nt_, ct_)
-    if not ok or u < 0.0 or u >= 1.0 or v < 0.0 or v >= 1.0:
-        return False, u, v, sa0, off
-    Bs, _, _ = _piece_eval(x, ns_, cs_, u)
-    Bt, _, _ = _piece_eval(x, nt_, ct_, v)
-    dvec = Bs - Bt
-    dd = np.sqrt(dvec @ dvec)
-    if dd >= off or dd <= 0.0:
-        return False, u, v, Bs, off
-    return True, u, v, Bs, off
-
-
-@njit(cache=True)
 def _candidate_chords(x, piece_nodes, piece_coef, cand):
     """Chord ends and deviation bound (``_chord``) of every piece in a candidate pair; -1 for the others."""
     npc = piece_nodes.shape[0]
@@ -289,34 +330,156 @@ def _candidate_chords(x, piece_nodes, piece_coef, cand):
     return ch0, ch1, chd
 
 
-@njit(cache=True)
-def _line_master(x, xs, rs, cand, k, k1, piece_nodes, piece_coef, piece_wire, piece_radius, ch0, ch1, chd):
-    """The closest master piece of the wire of ``cand[k, 1]`` to the slave Gauss point ``xs``.
+#: Relative slack of the chord tests of :func:`_wire_wire_contacts` (they reject exactly, up to round-off).
+CHORD_TEST_SLACK = 1e-9
 
-    Scans the candidates ``k .. k1`` of that wire (they are sorted by master
-    wire). Returns (next k, master piece or -1, squared distance, parameter v).
+
+@njit(cache=True)
+def _candidate_powers(x, piece_nodes, piece_coef, cand):
+    """Every piece of a candidate pair in powers of u (:func:`_power_form`), its end B(1) and deviation bound.
+
+    A piece is the quadratic Bezier curve of control points B(0), B(0) + B'(0)/2
+    and B(1), so it lies within half the middle control point's distance
+    from its chord (a point of the curve is a convex combination of points
+    of the chord plus 2 u (1 - u) <= 1/2 times that distance). Returns (A,
+    end, dev), dev -1 for the pieces in no candidate pair.
     """
-    wire = piece_wire[cand[k, 1]]
-    kk = k
-    best = -1
-    best_d = np.inf
-    best_v = 0.0
-    while kk < k1 and piece_wire[cand[kk, 1]] == wire:
-        t = cand[kk, 1]
-        _, _, dch = segment_segment_closest(xs, xs, ch0[t], ch1[t])
-        lim = rs + piece_radius[t] + chd[t]
-        if dch >= lim * lim:
-            kk += 1
-            continue
-        ok, v = _piece_project(x, xs, piece_nodes[t], piece_coef[t])
-        if ok and v >= 0.0 and v < 1.0:
-            Bt, _, _ = _piece_eval(x, piece_nodes[t], piece_coef[t], v)
-            dv_ = xs - Bt
-            dd = dv_ @ dv_
-            if dd < best_d:
-                best_d, best, best_v = dd, t, v
-        kk += 1
-    return kk, best, best_d, best_v
+    npc = piece_nodes.shape[0]
+    A = np.zeros((npc, 3, 3))
+    end = np.zeros((npc, 3))
+    dev = np.full(npc, -1.0)
+    for k in range(cand.shape[0]):
+        for q in range(2):
+            pc_ = cand[k, q]
+            if dev[pc_] >= 0.0:
+                continue
+            _power_form(x, piece_nodes[pc_], piece_coef[pc_], A[pc_])
+            ll = 0.0
+            me = 0.0
+            for r in range(3):
+                end[pc_, r] = A[pc_, 0, r] + A[pc_, 1, r] + A[pc_, 2, r]
+                e = end[pc_, r] - A[pc_, 0, r]
+                ll += e * e
+                me += 0.5 * A[pc_, 1, r] * e
+            t = _clamp01(me / ll) if ll > 0.0 else 0.0
+            dd = 0.0
+            for r in range(3):
+                dr = 0.5 * A[pc_, 1, r] - t * (end[pc_, r] - A[pc_, 0, r])
+                dd += dr * dr
+            dev[pc_] = 0.5 * np.sqrt(dd)
+    return A, end, dev
+
+
+@njit(cache=True)
+def _distance_weight(As, At, u, v, s_lo, s_hi):
+    """|B_s(u) - B_t(v)|^2 (as :func:`_closest_params`) and the point/line weight w(angle) of the tangents there."""
+    dd = 0.0
+    l1 = 0.0
+    l2 = 0.0
+    b = 0.0
+    for r in range(3):
+        d = (As[0, r] - At[0, r]) + u * (As[1, r] + u * As[2, r]) - v * (At[1, r] + v * At[2, r])
+        ts = As[1, r] + 2.0 * u * As[2, r]
+        tt = At[1, r] + 2.0 * v * At[2, r]
+        dd += d * d
+        l1 += ts * ts
+        l2 += tt * tt
+        b += ts * tt
+    w, _ = _smooth_angle_weight(b * b / (l1 * l2), s_lo, s_hi)
+    return dd, w
+
+
+@njit(cache=True)
+def _wire_wire_contacts(x, piece_nodes, piece_coef, piece_wire, piece_radius, cand, gp_u, s_lo, s_hi):
+    """The geometry pass of :func:`eval_wire_wire_pieces`: its active contact points, in its record order.
+
+    For each slave run of ``cand``: the point contacts (candidate order),
+    then the line contacts by Gauss point and master wire. A candidate pair
+    is skipped where its chords' distance less both deviation bounds
+    (:func:`_candidate_powers`) is not below r_s + r_t; a master piece for
+    a Gauss point, where the point's distance from its chord less its bound
+    is not. Both tests only drop pieces that are farther than r_s + r_t
+    apart, which never carry a contact (and, for line contact, never are
+    the closest master piece of a wire within r_s + r_t).
+
+    Returns (slave, master, Gauss index (-1: point contact), u, v, w(angle)) per point.
+    """
+    ng = gp_u.shape[0]
+    nc = cand.shape[0]
+    A, end, dev = _candidate_powers(x, piece_nodes, piece_coef, cand)
+    cap = nc * (1 + ng)  # at most one point contact per pair, one line contact per Gauss point and pair
+    e_s = np.empty(cap, dtype=np.int64)
+    e_t = np.empty(cap, dtype=np.int64)
+    e_g = np.empty(cap, dtype=np.int64)
+    e_u = np.empty(cap)
+    e_v = np.empty(cap)
+    e_w = np.empty(cap)
+    near = np.zeros(nc, dtype=np.bool_)
+    xs = np.zeros(3)
+    slack = 1.0 + CHORD_TEST_SLACK
+    m = 0
+    k0 = 0
+    while k0 < nc:
+        s = cand[k0, 0]
+        k1 = _slave_run_end(cand, k0)
+        As = A[s]
+        rs = piece_radius[s]
+        # ---- point contact: closest points interior to both pieces, closer than r_s + r_t, w > 0
+        for k in range(k0, k1):
+            t = cand[k, 1]
+            off = rs + piece_radius[t]
+            _, _, dch = segment_segment_closest(As[0], end[s], A[t, 0], end[t])
+            lim = (off + dev[s] + dev[t]) * slack
+            near[k] = dch < lim * lim
+            if not near[k]:
+                continue
+            ok, u, v = _closest_params(As, A[t], end[s], end[t])
+            if not ok or u < 0.0 or u >= 1.0 or v < 0.0 or v >= 1.0:
+                continue
+            dd, w = _distance_weight(As, A[t], u, v, s_lo, s_hi)
+            dd = np.sqrt(dd)
+            if dd >= off or dd <= 0.0 or w <= 0.0:
+                continue
+            e_s[m], e_t[m], e_g[m], e_u[m], e_v[m], e_w[m] = s, t, -1, u, v, w
+            m += 1
+        # ---- line contact: each Gauss point on the closest piece of each master wire, w < 1
+        for gi in range(ng):
+            gu = gp_u[gi]
+            for r in range(3):
+                xs[r] = As[0, r] + gu * (As[1, r] + gu * As[2, r])
+            k = k0
+            while k < k1:
+                wire = piece_wire[cand[k, 1]]
+                best = -1
+                best_d = np.inf
+                best_v = 0.0
+                while k < k1 and piece_wire[cand[k, 1]] == wire:
+                    t = cand[k, 1]
+                    if near[k]:
+                        _, _, dch = segment_segment_closest(xs, xs, A[t, 0], end[t])
+                        lim = (rs + piece_radius[t] + dev[t]) * slack
+                        if dch < lim * lim:
+                            ok, v = _project_params(A[t], end[t], xs)
+                            if ok and v >= 0.0 and v < 1.0:
+                                dd = 0.0
+                                for r in range(3):
+                                    dr = (xs[r] - A[t, 0, r]) - v * (A[t, 1, r] + v * A[t, 2, r])
+                                    dd += dr * dr
+                                if dd < best_d:
+                                    best_d, best, best_v = dd, t, v
+                    k += 1
+                if best < 0:
+                    continue
+                off = rs + piece_radius[best]
+                if best_d >= off * off or best_d <= 0.0:
+                    continue
+                _, w = _distance_weight(As, A[best], gu, best_v, s_lo, s_hi)
+                if w >= 1.0:
+                    continue
+                e_s[m], e_t[m], e_g[m], e_u[m], e_v[m], e_w[m] = s, best, gi, gu, best_v, w
+                m += 1
+        k0 = k1
+    return e_s[:m], e_t[:m], e_g[:m], e_u[:m], e_v[:m], e_w[:m]
 
 
 @njit(cache=True)
@@ -340,9 +503,15 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
     interpolated at its parameters (their derivatives through the contact
     parameters are part of the tangent), so that a crossing that slides out of an excluded zone
     takes up its force gradually instead of at once.
+
+    One geometry pass (:func:`_wire_wire_contacts`) lists the active contact
+    points and their parameters; the records are allocated for exactly
+    those and filled in (forces and tangents) point by point. Records per
+    slave run: its point contacts in candidate order, then its line
+    contacts by Gauss point and master wire.
     """
-    ng = gp_u.shape[0]
-    nc = cand.shape[0]
+    e_s, e_t, e_g, e_u, e_v, e_w = _wire_wire_contacts(x, piece_nodes, piece_coef, piece_wire, piece_radius, cand,
+                                                       gp_u, s_lo, s_hi)
     Xl = np.zeros((6, 3))
     Xnl = np.zeros((6, 3))
     c = np.zeros(6)
@@ -354,124 +523,81 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
     dzw = np.zeros(18)
     Pu = np.zeros(18)
     Pv = np.zeros(18)
-    # chords and deviation bounds of the pieces that appear (cheap rejection tests)
-    ch0, ch1, chd = _candidate_chords(x, piece_nodes, piece_coef, cand)
-    m_total = 0
-    nodes, R, J, fi, ii, keys = _alloc(0, 6, want_jac)
-    for sweep in range(2):
-        m = 0
-        if sweep == 1:
-            nodes, R, J, fi, ii, keys = _alloc(m_total, 6, want_jac)
-        k0 = 0
-        while k0 < nc:
-            s = cand[k0, 0]
-            k1 = _slave_run_end(cand, k0)
-            ns_ = piece_nodes[s]
-            cs_ = piece_coef[s]
-            rs = piece_radius[s]
-            # ---- point contact
-            for k in range(k0, k1):
-                t = cand[k, 1]
-                nt_ = piece_nodes[t]
-                ct_ = piece_coef[t]
-                ok, u, v, Bs, off = _point_closest(x, ns_, cs_, rs, ch0[s], ch1[s], chd[s], nt_, ct_,
-                                                   piece_radius[t], ch0[t], ch1[t], chd[t])
-                if not ok:
-                    continue
-                cu, cu1, cu2, cv, cv1, cv2, w = _pair_frame(x, ns_, cs_, u, nt_, ct_, v, Xl, s_lo, s_hi, no_p)
-                if w <= 0.0:
-                    continue
-                if sweep == 0:
-                    m += 1
-                    continue
-                dist, dg, Hg, n, dn, cc, dc, du, ddu = _pair_geometry(xn, ns_, nt_, Xl, Xnl, nodes6, cu, cu1, cu2,
-                                                                      cv, cv1, cv2, 2, c, Cp, Cpp, want_jac)
-                if want_jac:
-                    Pu = _param_gradient(dc, cu1, 0)
-                    Pv = -_param_gradient(dc, cv1, 3)
-                    w, dw = _angle_weight_tangents(Xl[0:3], cu1, cu2, Pu, Xl[3:6], cv1, cv2, Pv, s_lo, s_hi, True)
-                g = dist - off
-                partner = piece_wire[t]
-                key = (s * n_partner + partner) * n_slot
-                alt1 = (piece_prev[s] * n_partner + partner) * n_slot if piece_prev[s] >= 0 else -1
-                alt2 = (piece_next[s] * n_partner + partner) * n_slot if piece_next[s] >= 0 else -1
-                tau = _history(h_keys, h_tau, key, alt1, alt2)
-                Rk, Jk, tn, tt, stick = _penalty_friction(g, dg, Hg, n, dn, cc, dc, du, ddu, eps_point,
-                                                          kt * eps_point, mu, stick_only, 1.0, tau, want_jac, g0)
-                zs, zs1 = _zone_weight(node_w, ns_, cu, cu1)
-                zt, zt1 = _zone_weight(node_w, nt_, cv, cv1)
-                zw = zs * zt
-                if want_jac:
-                    # d(zw)/dq through the contact parameters: zs' zt du/dq + zs zt' dv/dq
+    nodes, R, J, fi, ii, keys = _alloc(e_s.shape[0], 6, want_jac)
+    for m in range(e_s.shape[0]):
+        s = e_s[m]
+        t = e_t[m]
+        gi = e_g[m]
+        ns_ = piece_nodes[s]
+        cs_ = piece_coef[s]
+        nt_ = piece_nodes[t]
+        ct_ = piece_coef[t]
+        off = piece_radius[s] + piece_radius[t]
+        partner = piece_wire[t]
+        w = e_w[m]
+        cu, cu1, cu2, cv, cv1, cv2 = _pair_frame(x, ns_, cs_, e_u[m], nt_, ct_, e_v[m], Xl)
+        if gi < 0:  # ---- point contact
+            Bs = _frame_point(Xl, cu)
+            dist, dg, Hg, n, dn, cc, dc, du, ddu = _pair_geometry(xn, ns_, nt_, Xl, Xnl, nodes6, cu, cu1, cu2,
+                                                                  cv, cv1, cv2, 2, c, Cp, Cpp, want_jac)
+            if want_jac:
+                Pu = _param_gradient(dc, cu1, 0)
+                Pv = -_param_gradient(dc, cv1, 3)
+                w, dw = _angle_weight_tangents(Xl[0:3], cu1, cu2, Pu, Xl[3:6], cv1, cv2, Pv, s_lo, s_hi, True)
+            g = dist - off
+            key = (s * n_partner + partner) * n_slot
+            alt1 = (piece_prev[s] * n_partner + partner) * n_slot if piece_prev[s] >= 0 else -1
+            alt2 = (piece_next[s] * n_partner + partner) * n_slot if piece_next[s] >= 0 else -1
+            tau = _history(h_keys, h_tau, key, alt1, alt2)
+            Rk, Jk, tn, tt, stick = _penalty_friction(g, dg, Hg, n, dn, cc, dc, du, ddu, eps_point,
+                                                      kt * eps_point, mu, stick_only, 1.0, tau, want_jac, g0)
+            zs, zs1 = _zone_weight(node_w, ns_, cu, cu1)
+            zt, zt1 = _zone_weight(node_w, nt_, cv, cv1)
+            zw = zs * zt
+            if want_jac:
+                # d(zw)/dq through the contact parameters: zs' zt du/dq + zs zt' dv/dq
+                for b in range(18):
+                    dzw[b] = zs1 * zt * Pu[b] + zs * zt1 * Pv[b]
+                for a in range(18):
                     for b in range(18):
-                        dzw[b] = zs1 * zt * Pu[b] + zs * zt1 * Pv[b]
-                    for a in range(18):
-                        for b in range(18):
-                            Jk[a, b] = zw * (w * Jk[a, b] + Rk[a] * dw[b]) + w * Rk[a] * dzw[b]
-                Rk = (zw * w) * Rk
-                _store(m, nodes, R, J, fi, ii, keys, nodes6, Rk, Jk, want_jac, g, tn, tt, w * zw, Bs, n,
-                       _slip_increment(du, n), KIND_POINT, s, t, partner, 0, stick, key)
-                fi[m, FI_ZONE] = zw
-                m += 1
-            # ---- line contact, per Gauss point and master wire
-            for gi in range(ng):
-                xs, _, _ = _piece_eval(x, ns_, cs_, gp_u[gi])
-                k = k0
-                while k < k1:
-                    wire = piece_wire[cand[k, 1]]
-                    k, t, best_d, best_v = _line_master(x, xs, rs, cand, k, k1, piece_nodes, piece_coef, piece_wire,
-                                                        piece_radius, ch0, ch1, chd)
-                    if t < 0:
-                        continue
-                    off = rs + piece_radius[t]
-                    if best_d >= off * off or best_d <= 0.0:
-                        continue
-                    nt_ = piece_nodes[t]
-                    ct_ = piece_coef[t]
-                    cu, cu1, cu2, cv, cv1, cv2, w = _pair_frame(x, ns_, cs_, gp_u[gi], nt_, ct_, best_v, Xl, s_lo,
-                                                                s_hi, no_p)
-                    if w >= 1.0:
-                        continue
-                    if sweep == 0:
-                        m += 1
-                        continue
-                    dist, dg, Hg, n, dn, cc, dc, du, ddu = _pair_geometry(xn, ns_, nt_, Xl, Xnl, nodes6, cu, cu1,
-                                                                          cu2, cv, cv1, cv2, 1, c, Cp, Cpp, want_jac)
-                    if want_jac:
-                        Pv = -_param_gradient(dc, cv1, 3)
-                    if want_jac and w > 0.0:
-                        w, dw = _angle_weight_tangents(Xl[0:3], cu1, cu2, no_p, Xl[3:6], cv1, cv2, Pv, s_lo, s_hi,
-                                                       True)
-                    g = dist - off
-                    partner = wire
-                    key = (s * n_partner + partner) * n_slot + 1 + gi
-                    tau = _history(h_keys, h_tau, key, -1, -1)
-                    omega = gp_w[gi] * piece_len0[s]
-                    Rk, Jk, tn, tt, stick = _penalty_friction(g, dg, Hg, n, dn, cc, dc, du, ddu, eps_line,
-                                                              kt * eps_line, mu, stick_only, omega, tau, want_jac, g0)
-                    if w > 0.0:
-                        if want_jac:
-                            for a in range(18):
-                                for b in range(18):
-                                    Jk[a, b] = (1.0 - w) * Jk[a, b] - Rk[a] * dw[b]
-                        Rk = (1.0 - w) * Rk
-                    zs, _ = _zone_weight(node_w, ns_, cu, cu1)  # at a fixed Gauss point
-                    zt, zt1 = _zone_weight(node_w, nt_, cv, cv1)
-                    zw = zs * zt
-                    if zw < 1.0:
-                        if want_jac:
-                            for a in range(18):
-                                for b in range(18):
-                                    Jk[a, b] = zw * Jk[a, b] + Rk[a] * zs * zt1 * Pv[b]
-                        Rk = zw * Rk
-                    _store(m, nodes, R, J, fi, ii, keys, nodes6, Rk, Jk, want_jac, g, tn, tt,
-                           omega * (1.0 - w) * zw, xs, n, _slip_increment(du, n), KIND_LINE, s, t, partner, 1 + gi,
-                           stick, key)
-                    fi[m, FI_ZONE] = zw
-                    m += 1
-            k0 = k1
-        if sweep == 0:
-            m_total = m
+                        Jk[a, b] = zw * (w * Jk[a, b] + Rk[a] * dw[b]) + w * Rk[a] * dzw[b]
+            Rk = (zw * w) * Rk
+            _store(m, nodes, R, J, fi, ii, keys, nodes6, Rk, Jk, want_jac, g, tn, tt, w * zw, Bs, n,
+                   _slip_increment(du, n), KIND_POINT, s, t, partner, 0, stick, key)
+            fi[m, FI_ZONE] = zw
+            continue
+        # ---- line contact of Gauss point gi
+        xs = _frame_point(Xl, cu)  # the Gauss point (u = gp_u[gi])
+        dist, dg, Hg, n, dn, cc, dc, du, ddu = _pair_geometry(xn, ns_, nt_, Xl, Xnl, nodes6, cu, cu1, cu2, cv, cv1,
+                                                              cv2, 1, c, Cp, Cpp, want_jac)
+        if want_jac:
+            Pv = -_param_gradient(dc, cv1, 3)
+        if want_jac and w > 0.0:
+            w, dw = _angle_weight_tangents(Xl[0:3], cu1, cu2, no_p, Xl[3:6], cv1, cv2, Pv, s_lo, s_hi, True)
+        g = dist - off
+        key = (s * n_partner + partner) * n_slot + 1 + gi
+        tau = _history(h_keys, h_tau, key, -1, -1)
+        omega = gp_w[gi] * piece_len0[s]
+        Rk, Jk, tn, tt, stick = _penalty_friction(g, dg, Hg, n, dn, cc, dc, du, ddu, eps_line, kt * eps_line, mu,
+                                                  stick_only, omega, tau, want_jac, g0)
+        if w > 0.0:
+            if want_jac:
+                for a in range(18):
+                    for b in range(18):
+                        Jk[a, b] = (1.0 - w) * Jk[a, b] - Rk[a] * dw[b]
+            Rk = (1.0 - w) * Rk
+        zs, _ = _zone_weight(node_w, ns_, cu, cu1)  # at a fixed Gauss point
+        zt, zt1 = _zone_weight(node_w, nt_, cv, cv1)
+        zw = zs * zt
+        if zw < 1.0:
+            if want_jac:
+                for a in range(18):
+                    for b in range(18):
+                        Jk[a, b] = zw * Jk[a, b] + Rk[a] * zs * zt1 * Pv[b]
+            Rk = zw * Rk
+        _store(m, nodes, R, J, fi, ii, keys, nodes6, Rk, Jk, want_jac, g, tn, tt, omega * (1.0 - w) * zw, xs, n,
+               _slip_increment(du, n), KIND_LINE, s, t, partner, 1 + gi, stick, key)
+        fi[m, FI_ZONE] = zw
     return nodes, R, J, fi, ii, keys
 
 
