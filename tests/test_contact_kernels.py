@@ -504,6 +504,41 @@ def test_stick_slip_return_map_on_a_plane():
         np.testing.assert_allclose(tt[:, 1:], 0.0, atol=1e-15)
 
 
+@pytest.mark.parametrize("depth", [0.01, 0.03, 0.08])
+def test_elastic_slip_is_mu_g_over_ratio_with_the_smoothed_onset(depth):
+    """With the C1 onset (g0 > 0) the stick penalty is the normal law's secant stiffness, ratio x t_n / |g|, so
+    a point still sticks up to the elastic slip mu |g| / ratio of eq. 10, inside the band (|g| < g0) and below
+    it. With eps_t = ratio x eps_n alone the elastic slip inside the band is mu g^2 / (2 g0 ratio): nanometres
+    at the shallow contacts of a seated device, where a point nearly at rest then turns its friction force
+    over within a fraction of a Newton update (the release's residual floor, issue 27). The tangent of the
+    stick state (the penalty's slope in g) against finite differences."""
+    eps, kt, mu, g0, r = 100.0, 0.5, 0.3, 0.05, 0.05
+    x = np.array([[0.0, 0, r - depth], [1.0, 0, r - depth]])
+    gap = -depth
+    tn = eps * gap ** 2 / (2 * g0) if depth < g0 else eps * (depth - 0.5 * g0)
+    k_t = kt * tn / depth
+    limit = mu * depth / kt  # the elastic slip mu t_n / k_t
+    prm = np.r_[0, 0, 0, 0, 0, 1.0, np.zeros(6)]
+
+    def records(X, xn, jac, mu_=mu):
+        return K.eval_wire_obstacle(X, xn, np.array([[0, 1]]), np.array([r]), np.array([1.0]), np.array([0]),
+                                    K.OBST_PLANE, prm, np.zeros(3), GX, GW, eps, kt, mu_, False, 0, 1, 5, NO_KEYS,
+                                    NO_TAU, jac, g0)
+
+    for slide, sticks in ((0.5 * limit, True), (2.0 * limit, False)):
+        xn = x - np.array([slide, 0, 0])
+        nodes, R, J, fi, ii, keys = records(x, xn, False)
+        np.testing.assert_allclose(fi[:, K.FI_TN], tn, rtol=1e-12)
+        assert np.all(ii[:, K.II_STICK] == int(sticks))
+        expect = -k_t * slide if sticks else -mu * tn
+        np.testing.assert_allclose(fi[:, K.FI_TT], expect, rtol=1e-12)
+    # the stick tangent, with a tilted slide so that the gap and the slip both vary with the nodes
+    xn = x - np.array([[0.3 * limit, 0.1 * limit, 0.002], [0.2 * limit, -0.1 * limit, -0.001]])
+    err, recs = _fd_error(lambda X, jac: [records(X, xn, jac, 100.0)], x, h=1e-8)
+    assert np.all(recs[0][4][:, K.II_STICK] == 1)
+    assert err < 1e-6
+
+
 def test_smoothed_onset_is_c1_and_shifts_eq10_by_half_the_band():
     """With g0 > 0: t_n = eps g^2 / (2 g0) inside the band, eps (-g - g0/2) below; value and slope continuous."""
     eps, g0, r = 100.0, 0.01, 0.05

@@ -23,11 +23,19 @@ def _penalty_friction(g, dg, Hg, n, dn, c, dc, du, ddu, eps_n, eps_t, mu, stick_
     ``g0 > 0`` the onset is smoothed (C1): t_n = eps_n g^2 / (2 g0) for
     -g0 < g < 0 and eps_n (-g - g0/2) below, so Newton does not see a kink
     where a point enters contact.
-    Friction: trial traction t* = P(n) (tau_old - eps_t du) (eq. 12 in
+    Friction: trial traction t* = P(n) (tau_old - k_t du) (eq. 12 in
     incremental form, tau_old the committed traction), kept if
     |t*| <= mu t_n (eq. 13, stick) else returned to mu t_n t*/|t*| (eq. 14,
     slip); the force -omega t_t acts on the slave point and the opposite on
-    the master point (coefficients c).
+    the master point (coefficients c). The stick penalty follows the normal
+    law's secant stiffness, k_t = eps_t t_n / (eps_n (-g)): eps_t for eq. 10
+    (g0 = 0), eps_t (-g) / (2 g0) inside the onset band, so that the elastic
+    slip before sliding, mu t_n / k_t = mu |g| eps_n / eps_t, is the same
+    with and without the onset. With eps_t alone it would shrink like g^2
+    in the band, to nanometres at the shallow contacts where most points
+    sit, and the friction force of a point nearly at rest would turn over
+    within a fraction of a Newton update (a residual floor of the size of
+    those forces).
     Returns (R, J, t_n, t_t, stick).
     """
     K = c.shape[0]
@@ -53,7 +61,17 @@ def _penalty_friction(g, dg, Hg, n, dn, c, dc, du, ddu, eps_n, eps_t, mu, stick_
     if not (mu > 0.0 or stick_only):
         return R, J, tn, tt, stick
     stick = 1
-    v = tau_old - eps_t * du
+    # the stick penalty k_t = eps_t t_n / (eps_n (-g)) and its slope in g (the secant stiffness of the normal law)
+    if g0 > 0.0 and g > -g0:
+        kt_ = eps_t * (-g) / (2.0 * g0)
+        dkt = -eps_t / (2.0 * g0)
+    elif g0 > 0.0:
+        kt_ = eps_t * (1.0 + 0.5 * g0 / g)
+        dkt = -eps_t * 0.5 * g0 / (g * g)
+    else:
+        kt_ = eps_t
+        dkt = 0.0
+    v = tau_old - kt_ * du
     nv = n @ v
     ts = v - nv * n
     nts = np.sqrt(ts @ ts)
@@ -71,14 +89,16 @@ def _penalty_friction(g, dg, Hg, n, dn, c, dc, du, ddu, eps_n, eps_t, mu, stick_
     if not want_jac:
         return R, J, tn, tt, stick
     dts = np.zeros((3, nd))
+    dv = np.zeros(3)
     for b in range(nd):
         vdn = 0.0
         ndv = 0.0
         for a in range(3):
+            dv[a] = -kt_ * ddu[a, b] - dkt * dg[b] * du[a]
             vdn += v[a] * dn[a, b]
-            ndv += -eps_t * n[a] * ddu[a, b]
+            ndv += n[a] * dv[a]
         for a in range(3):
-            dts[a, b] = -eps_t * ddu[a, b] - dn[a, b] * nv - n[a] * (vdn + ndv)
+            dts[a, b] = dv[a] - dn[a, b] * nv - n[a] * (vdn + ndv)
     if slip:
         dtt = np.zeros((3, nd))
         sc = bound / nts
