@@ -15,7 +15,7 @@ default is superelastic) give ``--set wire_material=elastic``.
 (:mod:`contour_fenicsx.contact.audit`) on the straight segments and on the engine's C1 spline centreline,
 compares both with the engine's penetrations before the fix (the contact points' records: what the summary
 reported) and after it (records and the deepest point of every overlapping piece pair,
-:func:`~contour_fenicsx.contact._wire_wire.wire_wire_deepest`), measures the four suspected causes (chord
+:func:`~contour_fenicsx.contact._deepest.wire_wire_deepest`), measures the four suspected causes (chord
 sag, Gauss sampling of line contact, the pole-zone ramp's scaling, missing candidates) and writes
 ``benchmarks/results/penetration_audit_full_I.json``.
 
@@ -40,7 +40,8 @@ from types import SimpleNamespace
 import numpy as np
 from _provenance import git_commit, machine  # benchmarks/_provenance.py (scripts run from this folder)
 
-from contour_fenicsx.contact._wire_wire import eval_wire_wire_pieces, wire_wire_deepest
+from contour_fenicsx.contact._deepest import wire_wire_deepest
+from contour_fenicsx.contact._wire_wire import eval_wire_wire_pieces
 from contour_fenicsx.contact.audit import (
     centreline_overlaps,
     compare_with_engine,

@@ -22,7 +22,7 @@ from pathlib import Path
 
 #: The contact modules that hold ``cache=True`` kernels.
 KERNEL_MODULES = (
-    "_broadphase", "_closest", "_laws", "_pattern", "_petsc", "_pieces", "_records", "_wire_surface",
+    "_broadphase", "_closest", "_deepest", "_laws", "_pattern", "_petsc", "_pieces", "_records", "_wire_surface",
     "_wire_wire",
 )
 

@@ -15,6 +15,7 @@ segment / triangle ids. The kernels live by concern in private modules:
 * :mod:`._records`: the layout of the kernels' output records and the
   history lookup;
 * :mod:`._wire_wire`: wire-wire point and line contact;
+* :mod:`._deepest`: the deepest point of each wire-wire candidate pair (output only);
 * :mod:`._wire_surface`: wire-wall and wire-obstacle contact and the
   distance queries;
 * :mod:`._pattern`: dof indices, node pairs of the matrix pattern, nodal sums.

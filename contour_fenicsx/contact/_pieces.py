@@ -135,6 +135,18 @@ def _piece_coeffs(coef, u):
 
 
 @njit(cache=True)
+def _power_form(x, nodes, coef, A):
+    """Fill ``A`` (3, 3) with the piece in powers of u: B(u) = A[0] + A[1] u + A[2] u^2."""
+    A[:, :] = 0.0
+    for k in range(3):
+        for r in range(3):
+            xv = x[nodes[k], r]
+            A[0, r] += coef[k, 0] * xv
+            A[1, r] += coef[k, 1] * xv
+            A[2, r] += coef[k, 2] * xv
+
+
+@njit(cache=True)
 def _chord(x, nodes, coef):
     """Chord B(1) - B(0) of a piece and the deviation bound of the curve from it."""
     p0, _, _ = _piece_eval(x, nodes, coef, 0.0)

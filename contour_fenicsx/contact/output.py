@@ -7,7 +7,7 @@ owns, so concatenating over ranks gives every point once) and a
 turns the contact forces into P1 fields on a body's mesh for ParaView.
 
 The wire-wire penetration of the summary is that of the deepest point of
-every pair of centreline pieces (:func:`~contour_fenicsx.contact._wire_wire.wire_wire_deepest`,
+every pair of centreline pieces (:func:`~contour_fenicsx.contact._deepest.wire_wire_deepest`,
 the ``deepest_*`` rows), not only that of the contact points: line contact
 samples a shallow crossing at Gauss points, between which the centrelines
 may come closer.
@@ -23,7 +23,7 @@ import numpy as np
 from mpi4py import MPI
 
 from contour_fenicsx.contact import _kernels as K
-from contour_fenicsx.contact._wire_wire import wire_wire_deepest
+from contour_fenicsx.contact._deepest import wire_wire_deepest
 from contour_fenicsx.contact.laws import WIRE_WIRE, penalty_potential
 
 
