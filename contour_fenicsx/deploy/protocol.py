@@ -260,7 +260,8 @@ class DeploymentParameters:
         blooming_time_s: Duration of the sheath retraction with the pusher's path (stage 3) [> 0 s].
         release_time_s: One settling period of the pole release (stage 4) [> 0 s].
         hold_time_s: Hold of the hub at its final position after the blooming (0: release at once) [>= 0 s].
-        max_release_time_s: Longest pole release before the run counts as not in equilibrium [> 0 s].
+        max_release_time_s: Longest pole release before the run counts as not in equilibrium, times
+            ``d1_damping_factor`` in the ``d1`` cases (their damping slows the creep alike) [> 0 s].
         release_max_step_fraction: Largest step of the release, as a fraction of ``release_time_s`` [(0, 1]].
         hub_release_time_s: Time over which the hub's reaction fades out at the pole release (0: at once) [>= 0 s].
         kinetic_energy_tol_mJ: Equilibrium threshold on the kinetic energy, mJ [> 0 mJ].

@@ -530,9 +530,10 @@ class StagePhysics(CheckpointedRun):
         Runs ``release_time_s``, then more of it while the device is not in
         equilibrium (:mod:`~contour_fenicsx.deploy.equilibrium`: local and net
         force balance, kinetic energy, pole drift over the last period), up to
-        ``max_release_time_s``. The kinetic energy alone is not enough: with
-        the device's strong viscous regularization a device still creeping
-        towards its seat has little of it.
+        ``max_release_time_s`` (times ``d1_damping_factor`` in the ``d1``
+        cases: the damping sets the pseudo-time scale of the creep). The
+        kinetic energy alone is not enough: with the device's strong viscous
+        regularization a device still creeping towards its seat has little of it.
         """
         p = self.p
         system = self._system
@@ -559,7 +560,8 @@ class StagePhysics(CheckpointedRun):
                 self.log.info("deploy release: t=%.4g s, not yet in equilibrium: %s", self.t, check.describe_failing())
             return not check.met
 
-        while self.t < t_start + p.max_release_time_s - 1e-12 and settling():
-            extra = min(p.release_time_s, t_start + p.max_release_time_s - self.t)
+        longest = p.max_release_time_s * (p.d1_damping_factor if self.case.added_damping else 1.0)
+        while self.t < t_start + longest - 1e-12 and settling():
+            extra = min(p.release_time_s, t_start + longest - self.t)
             self._run_stage("release", self.t + extra, dt, record=rec)
         self._finish(rec)
