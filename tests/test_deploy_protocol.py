@@ -55,6 +55,15 @@ def test_the_full_device_packs_into_its_own_catheter_and_not_into_a_0021_one(ful
         CrimpTarget.from_braid(full_braid, lumen_radius_mm=CATHETER_0021_RADIUS_MM)
 
 
+def test_the_release_of_the_d1_cases_may_last_their_damping_factor_times_longer():
+    """The damping sets the pseudo-time scale of the release's creep (docs/deploy.md, "Equilibrium")."""
+    for case, factor in (("p0", 1.0), ("p1", 1.0), ("r", 1.0), ("p1d1", 3.0), ("p3d1", 3.0), ("p5d1", 3.0)):
+        p = preset("quick", friction=case)
+        assert p.release_limit_s() == pytest.approx(factor * p.max_release_time_s), case
+    p = preset("quick", friction="p3d1", d1_damping_factor=2.0, max_release_time_s=4.0)
+    assert p.release_limit_s() == pytest.approx(8.0)
+
+
 def test_the_newton_options_follow_the_parameters():
     base = coupled_solver_options(BEAM_DEFAULTS)
     # MUMPS on the AIJ matrix (contact needs both); the beam's update tolerance, its residual one floored

@@ -394,6 +394,14 @@ class DeploymentParameters:
             raise InputError(f"max_release_time_s ({self.max_release_time_s:g} s) must be at least release_time_s "
                              f"({self.release_time_s:g} s); raise max_release_time_s or lower release_time_s")
 
+    def release_limit_s(self) -> float:
+        """The longest pole release: ``max_release_time_s``, times ``d1_damping_factor`` in the ``d1`` cases.
+
+        Pseudo-time is set by the damping, so a case with more of it creeps towards its seat more slowly.
+        """
+        return self.max_release_time_s * (self.d1_damping_factor if FRICTION_CASES[self.friction].added_damping
+                                          else 1.0)
+
     def braid_parameters(self) -> BraidParameters:
         """The undeployed braid these parameters build (wires, resolution, proximal zone)."""
         return BraidParameters(wires_per_layer=self.wires_per_layer, max_element_length_mm=self.max_element_length_mm,

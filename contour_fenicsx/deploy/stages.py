@@ -560,7 +560,7 @@ class StagePhysics(CheckpointedRun):
                 self.log.info("deploy release: t=%.4g s, not yet in equilibrium: %s", self.t, check.describe_failing())
             return not check.met
 
-        longest = p.max_release_time_s * (p.d1_damping_factor if self.case.added_damping else 1.0)
+        longest = p.release_limit_s()
         while self.t < t_start + longest - 1e-12 and settling():
             extra = min(p.release_time_s, t_start + longest - self.t)
             self._run_stage("release", self.t + extra, dt, record=rec)
