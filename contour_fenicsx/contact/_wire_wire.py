@@ -156,7 +156,10 @@ def _smooth_angle_weight(s, s_lo, s_hi):
 
 @njit(cache=True)
 def _tangent(X, cp):
-    """Tangent sum_k cp_k X_k of a piece at a parameter (cp: the coefficients' derivatives)."""
+    """sum_k cp_k X_k over a piece's three nodes: its tangent (cp: the coefficients' derivatives) or its point.
+
+    With the coefficients themselves (``cp`` = c) it is the piece's point, as :func:`_piece_eval` gives it.
+    """
     T = np.zeros(3)
     for k in range(3):
         for a in range(3):
@@ -273,16 +276,6 @@ def _pair_frame(x, ns_, cs_, u, nt_, ct_, v, Xl):
     cu, cu1, cu2 = _piece_coeffs(cs_, u)
     cv, cv1, cv2 = _piece_coeffs(ct_, v)
     return cu, cu1, cu2, cv, cv1, cv2
-
-
-@njit(cache=True)
-def _frame_point(Xl, cu):
-    """The slave piece's point sum_k cu_k X_k (as :func:`_piece_eval`) from :func:`_pair_frame`'s ``Xl``."""
-    B = np.zeros(3)
-    for k in range(3):
-        for r in range(3):
-            B[r] += cu[k] * Xl[k, r]
-    return B
 
 
 @njit(cache=True)
@@ -519,7 +512,7 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
         w = e_w[m]
         cu, cu1, cu2, cv, cv1, cv2 = _pair_frame(x, ns_, cs_, e_u[m], nt_, ct_, e_v[m], Xl)
         if gi < 0:  # ---- point contact
-            Bs = _frame_point(Xl, cu)
+            Bs = _tangent(Xl, cu)  # the slave point
             dist, dg, Hg, n, dn, cc, dc, du, ddu = _pair_geometry(xn, ns_, nt_, Xl, Xnl, nodes6, cu, cu1, cu2,
                                                                   cv, cv1, cv2, 2, c, Cp, Cpp, want_jac)
             if want_jac:
@@ -549,7 +542,7 @@ def eval_wire_wire_pieces(x, xn, piece_nodes, piece_coef, piece_wire, piece_radi
             fi[m, FI_ZONE] = zw
             continue
         # ---- line contact of Gauss point gi
-        xs = _frame_point(Xl, cu)  # the Gauss point (u = gp_u[gi])
+        xs = _tangent(Xl, cu)  # the Gauss point (u = gp_u[gi])
         dist, dg, Hg, n, dn, cc, dc, du, ddu = _pair_geometry(xn, ns_, nt_, Xl, Xnl, nodes6, cu, cu1, cu2, cv, cv1,
                                                               cv2, 1, c, Cp, Cpp, want_jac)
         if want_jac:
