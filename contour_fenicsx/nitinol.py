@@ -100,14 +100,16 @@ def _return_map(eps, xi_n, s_n, sig_n, P):
     if mode == 0:
         return sig, xi_n, s, EA + xi_n * dE
     k = 1.0 if s >= 0.0 else -P[_P_CSCALE]  # dF/dsigma
+    # dtarget/dF inside the band; a committed stress at or past the band's finish (round-off can leave a
+    # fibre there, part transformed) empties the band: target is then a step, and the root holds F there
     if mode == 1:
         Fs = F_n if F_n > ssl else ssl
         lo, hi = xi_n, 1.0
-        slope = (xi_n - 1.0) / (Fs - sfl)  # dtarget/dF inside the band
+        slope = (xi_n - 1.0) / (Fs - sfl) if Fs < sfl else 0.0
     else:
         Fs = F_n if F_n < ssu else ssu
         lo, hi = 0.0, xi_n
-        slope = xi_n / (Fs - sfu)
+        slope = xi_n / (Fs - sfu) if Fs > sfu else 0.0
     xi = lo if mode == 1 else hi
     for _ in range(100):
         Fx = k * _stress(eps, xi, s, P)

@@ -107,3 +107,23 @@ def test_section_elastic_limit_and_moment_saturation():
         sec.commit()
     rr = sec.evaluate(np.zeros((2, 3)))
     assert abs(rr.stress[1, 1]) < 1e-12 and sec.martensite_fraction()[1] == 0.0
+
+
+@pytest.mark.parametrize(("xi_n", "sigma_n", "eps"), [
+    (0.740589939662879, P.sigma_f_L_MPa, 0.06),  # at the forward band's finish, loaded further
+    (0.3, P.sigma_f_U_MPa, 0.012),  # at the reverse band's finish, unloaded further
+])
+def test_a_fibre_committed_at_a_band_finish_stays_on_it(xi_n, sigma_n, eps):
+    # round-off can commit a part-transformed fibre exactly at sigma_f (a full-device crimp did): its band is
+    # empty, the return map must not divide by its width, and the stress stays at the finish while xi moves
+    fib = SuperelasticFibres(1)
+    fib.xi[0], fib.sense[0], fib.sigma[0] = xi_n, 1.0, sigma_n
+    s, t = fib.evaluate(np.array([eps]))
+    xi = fib._trial[0][0]
+    assert np.isfinite(s[0]) and np.isfinite(t[0])
+    if sigma_n == P.sigma_f_L_MPa:
+        assert xi_n < xi <= 1.0
+        assert s[0] == pytest.approx(P.sigma_f_L_MPa, abs=1e-6) or xi == 1.0
+    else:
+        assert 0.0 <= xi < xi_n
+        assert s[0] == pytest.approx(P.sigma_f_U_MPa, abs=1e-6) or xi == 0.0
