@@ -262,6 +262,10 @@ def analyse(work: Path, *, case: str = "I", overrides: dict | None = None, newto
                          "reaction_norm": _norm(r.reaction), "load_norm": _norm(r.load()),
                          "dofs_per_vertex": int(r.dofs.shape[1])})
     terms_b["hub reaction release"] = rel
+    tie = np.zeros(nb)
+    if sysm.pole_tie is not None:
+        np.add.at(tie, *sysm.pole_tie.beam_rows())
+    terms_b["distal pole tie"] = tie
     total_b = sum(terms_b.values())
     assert np.allclose(total_b, sysm.static_residual_beam(nodal_forces=f_all), atol=1e-12, rtol=0.0)
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from contour_fenicsx.contact import _kernels as K
-from contour_fenicsx.contact.laws import penalty_potential
+from contour_fenicsx.contact.laws import ROUGH_MU, ContactLaw, friction_case, penalty_potential
 
 GX, GW = np.polynomial.legendre.leggauss(3)
 GX, GW = 0.5 * (GX + 1), 0.5 * GW
@@ -685,3 +685,48 @@ def test_kernels_reproduce_the_recorded_records(case):
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-10 * max(np.abs(want).max(), 1e-300), err_msg=name)
         else:
             np.testing.assert_array_equal(got, want, err_msg=name)
+
+
+def test_rough_case_friction_fades_with_the_normal_force_as_a_contact_opens():
+    """The rough case ``r`` bounds the traction by ROUGH_MU t_n: a contact point that carries a committed stick
+    traction and then nearly opens (t_n -> 0) loses its friction with its normal force. The stick-only law keeps
+    the committed traction whole down to t_n -> 0 and drops it only at separation: the jump Newton cycled on."""
+    eps, kt, g0, r = 100.0, 1.0, 0.01, 0.05
+    prm = np.r_[0, 0, 0, 0, 0, 1.0, np.zeros(6)]
+    law = friction_case("r").apply(ContactLaw(penalty_line_N_per_mm2=eps, tangential_ratio=kt, smoothing_mm=g0))
+    _, _, mu_r, stick_r = law.kernel_parameters()
+    assert mu_r == ROUGH_MU and not stick_r and not law.sticks
+
+    def records(x, xn, mu, stick_only, h_keys=NO_KEYS, h_tau=NO_TAU):
+        return K.eval_wire_obstacle(x, xn, np.array([[0, 1]]), np.array([r]), np.array([1.0]), np.array([0]),
+                                    K.OBST_PLANE, prm, np.zeros(3), GX, GW, eps, kt, mu, stick_only, 0, 1, 5, h_keys,
+                                    h_tau, False, g0)
+
+    def at(depth):
+        return np.array([[0.0, 0, r - depth], [1.0, 0, r - depth]])
+
+    deep = 0.02
+    for mu, stick_only in ((mu_r, stick_r), (0.0, True)):
+        # committed: a stick traction built up by a slide at depth 0.02 (t_n = eps (0.02 - g0/2))
+        x = at(deep)
+        _, _, _, fi, ii, keys = records(x, x - np.array([1e-3, 0, 0]), mu, stick_only)
+        assert np.all(ii[:, K.II_STICK] == 1)
+        order = np.argsort(keys)
+        h_keys, h_tau = keys[order], fi[order, K.FI_TT:K.FI_TT + 3].copy()
+        committed = np.linalg.norm(h_tau, axis=1)
+        np.testing.assert_allclose(committed, committed.max(), rtol=1e-12)  # every point slid alike
+        # then the point rises to 2 um and 0.02 um of overlap, without sliding
+        for shallow in (2e-3, 2e-5):
+            xs = at(shallow)
+            _, _, _, fi, ii, keys = records(xs, xs, mu, stick_only, h_keys, h_tau)
+            tn = fi[:, K.FI_TN]
+            tt = np.linalg.norm(fi[:, K.FI_TT:K.FI_TT + 3], axis=1)
+            np.testing.assert_allclose(tn, eps * shallow ** 2 / (2 * g0), rtol=1e-12)
+            if stick_only:
+                np.testing.assert_allclose(tt, committed.max(), rtol=1e-9)
+            else:
+                assert np.all(tt <= mu_r * tn * (1 + 1e-12))
+        if stick_only:
+            assert np.all(tt > 1e4 * tn)  # the whole committed traction at t_n -> 0
+        else:
+            assert np.all(tt < 1e-2 * committed.max())  # gone with the normal force

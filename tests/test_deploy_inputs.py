@@ -178,7 +178,7 @@ def test_contradictory_time_pairs_are_refused_with_what_to_change(tmp_path, caps
         "hub_release_time_s must lie in [0, release_time_s] = [0, 0.2] s (0: release the hub at once), got 0.5; "
         "lower it or raise release_time_s")
     assert _refused(capsys, tmp_path, "--set", "release_time_s=30") == (
-        "max_release_time_s (10 s) must be at least release_time_s (30 s); raise max_release_time_s or lower "
+        "max_release_time_s (15 s) must be at least release_time_s (30 s); raise max_release_time_s or lower "
         "release_time_s")
 
 

@@ -106,14 +106,22 @@ class ContactLaw:
                        penalty_point_N_per_mm=self.penalty_point_N_per_mm * factor)
 
 
+#: Coulomb coefficient of the rough case ``r``. Slip needs a tangential traction of this many times the normal
+#: one, which the device's contacts do not reach except where a contact opens: there the bound takes the friction
+#: down with the normal force (no adhesion). With no bound at all (``stick_only``) a contact that opens still
+#: carries its committed traction at ``t_n -> 0`` and drops it at once when it separates; Newton then cycled in
+#: the release at every such contact (docs/deploy.md, "Numerics").
+ROUGH_MU = 100.0
+
+
 @dataclass(frozen=True)
 class FrictionCase:
     """One of the paper's friction/contact variants (its friction table).
 
     Attributes:
         name: ``p0``, ``p1``, ``p1d1``, ``p3d1``, ``p5d1`` or ``r``.
-        mu: Coulomb coefficient (``inf`` for the stick-only limit).
-        stick_only: Rough-contact limit: no slip.
+        mu: Coulomb coefficient (``inf`` for the stick-only law).
+        stick_only: No slip at all (the tangential penalty alone); no case of the table uses it.
         added_damping: The ``d1`` variants add damping. The contact engine
             does not damp; the deployment applies it (e.g. its Rayleigh or
             contact damping level) when this is True.
@@ -139,7 +147,8 @@ FRICTION_CASES: dict[str, FrictionCase] = {
         FrictionCase("p1d1", 1.0, False, True, "Moderate friction with added damping"),
         FrictionCase("p3d1", 3.0, False, True, "Higher tangential resistance"),
         FrictionCase("p5d1", 5.0, False, True, "Very high penalty friction"),
-        FrictionCase("r", math.inf, True, False, "Rough-contact limit; slip strongly suppressed (stick only)"),
+        FrictionCase("r", ROUGH_MU, False, False,
+                     f"Rough-contact limit; slip strongly suppressed (Coulomb bound {ROUGH_MU:g} t_n)"),
     )
 }
 

@@ -337,7 +337,7 @@ class DeploymentParameters:
     blooming_time_s: float = 1.0
     release_time_s: float = 0.2
     hold_time_s: float = 0.2
-    max_release_time_s: float = 10.0
+    max_release_time_s: float = 15.0
     release_max_step_fraction: float = 0.5
     hub_release_time_s: float = 0.1
     kinetic_energy_tol_mJ: float = 1e-8
