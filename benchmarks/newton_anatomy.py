@@ -27,6 +27,14 @@ for the window (diagnostics, not package options):
 * ``--local-cap``: the translation cap applied to each wire vertex on its own (its translation and rotation
   scaled to the cap, the other vertices' updates left whole) instead of scaling the whole update by the worst
   vertex (``translation_cap="vertex"`` only);
+* ``--anderson M``: Anderson acceleration (type II, memory ``M``) of the fixed-point map ``x -> x + d(x)``,
+  ``d`` the (Gauss-Newton) update before the caps: each update is replaced by the mix of the last ``M + 1``
+  iterates and updates that minimizes the update's norm, then capped as usual; the memory restarts with each
+  solve and whenever the residual rose (``--anderson-reg``: Tikhonov weight on the normal equations);
+* ``--sticky-pattern``: the factorized copy of the Jacobian keeps its pattern from one solve to the next
+  (instead of building it afresh at each solve's first iterate), so the symbolic factorization is redone only
+  when an entry outside it appears; the window also records the symbolic and numeric factorizations' counts
+  and times (PETSc's log);
 * ``--shift C``: regularized Newton, ``(J + s I_t) dx = -F`` with ``s = C (f / 0.1 N)^E 0.1 N / r`` on the
   wire translations, ``f`` the largest nodal force of the iterate, ``r`` the wire radius, ``E`` from
   ``--shift-exponent`` (1: the shift vanishes with the residual, as in Levenberg-Marquardt methods).
@@ -68,6 +76,7 @@ from contour_fenicsx.deploy.run import parse_overrides
 from contour_fenicsx.errors import RunStopped
 from contour_fenicsx.io.results import atomic_write_json
 from contour_fenicsx.solvers import nonlinear as NL
+from contour_fenicsx.solvers import sparsity as SP
 
 RESULT = Path(__file__).parent / "results" / "newton_anatomy_quick_I.json"
 
@@ -192,6 +201,35 @@ def _patch_local_cap(stats: dict) -> None:
     S.DeviceSystem.update_scale = p_update_scale
 
 
+def _install_anderson(solver: Any, memory: int, reg: float, stats: dict) -> None:
+    """Anderson mixing of the updates in the solver's line-search pre-check, before its own (the caps)."""
+    own, a_, k_ = solver.snes.getAttr("__precheck__")
+    hist: dict[str, list] = {"x": [], "f": []}
+
+    def pre(x, y):
+        norms = solver._fnorms
+        it = len(norms) - 1
+        f = -y.getArray(readonly=True).copy()  # SNES steps x - y: the fixed-point residual is -y
+        if it == 0 or (len(norms) >= 2 and norms[-1] > norms[-2]):
+            stats["anderson_restarts"] += int(it > 0)
+            hist["x"], hist["f"] = [], []
+        hist["x"] = (hist["x"] + [x.getArray(readonly=True).copy()])[-(memory + 1):]
+        hist["f"] = (hist["f"] + [f])[-(memory + 1):]
+        if len(hist["f"]) >= 2:
+            dX = np.diff(np.array(hist["x"]), axis=0).T
+            dF = np.diff(np.array(hist["f"]), axis=0).T
+            G = dF.T @ dF
+            G += reg * np.trace(G) * np.eye(len(G))
+            gamma = np.linalg.solve(G, dF.T @ f)
+            with y as ya:
+                ya[:] = -(f - (dX + dF) @ gamma)
+            stats["anderson_mixed"] += 1
+            stats["anderson_gamma_max"] = max(stats["anderson_gamma_max"], float(np.abs(gamma).max()))
+        own(x, y, *a_, **k_)
+
+    solver.snes.setLineSearchPreCheck(pre)
+
+
 def window(args: argparse.Namespace) -> dict:
     stats: dict[str, Any] = {"back_to_gauss_newton": 0, "full_tangent_jacobians": 0, "gauss_newton_jacobians": 0,
                              "shifts_N_per_mm": [], "vertices_capped": 0, "updates_with_a_capped_vertex": 0}
@@ -199,6 +237,10 @@ def window(args: argparse.Namespace) -> dict:
         _patch_hybrid(args.hybrid, stats)
     if args.local_cap:
         _patch_local_cap(stats)
+    stats.update({"anderson_mixed": 0, "anderson_restarts": 0, "anderson_gamma_max": 0.0})
+    if args.sticky_pattern:
+        SP.NonzeroCopy.restart = lambda self: None  # the prototype: keep the copy's pattern across solves
+    PETSc.Log.begin()
     sink = _WindowSink("blooming", args.window)
     dep = _deployment(args, sink)
     sink.dep = dep
@@ -208,6 +250,9 @@ def window(args: argparse.Namespace) -> dict:
     step = S.DeviceSystem.step
 
     def p_step(self, t, dt):
+        if args.anderson and not getattr(self.solver, "_anderson", False):
+            _install_anderson(self.solver, args.anderson, args.anderson_reg, stats)
+            self.solver._anderson = True
         n0 = self.solver.limited_updates
         rep = step(self, t, dt)
         steps.append({"t": t, "dt": dt, "converged": rep.converged, "iterations": rep.iterations,
@@ -230,7 +275,11 @@ def window(args: argparse.Namespace) -> dict:
                                 "p90": float(np.percentile(final, 90)), "max": float(final.max()),
                                 "above_1e-3": int((final > 1e-3).sum())} if len(final) else None,
            "prototype": {"hybrid_rho": args.hybrid, "shift_c": args.shift, "shift_exponent": args.shift_exponent,
-                         "local_cap": bool(args.local_cap)},
+                         "local_cap": bool(args.local_cap), "anderson_memory": args.anderson,
+                         "anderson_reg": args.anderson_reg, "sticky_pattern": bool(args.sticky_pattern)},
+           "factorizations": {name: {"count": int(info["count"]), "time_s": float(info["time"])}
+                              for name, info in ((e, PETSc.Log.Event(e).getPerfInfo())
+                                                 for e in ("MatLUFactorSym", "MatLUFactorNum"))},
            "prototype_stats": {k: (v if k != "shifts_N_per_mm" else
                                    ([float(q) for q in np.percentile(v, [10, 50, 90])] if v else None))
                                for k, v in stats.items()},
@@ -341,6 +390,9 @@ def main() -> None:
     pw.add_argument("--shift", type=float, default=None, metavar="C")
     pw.add_argument("--shift-exponent", type=float, default=1.0)
     pw.add_argument("--local-cap", action="store_true", help="cap each vertex on its own (translation cap 'vertex')")
+    pw.add_argument("--anderson", type=int, default=0, metavar="M", help="Anderson mixing of the updates, memory M")
+    pw.add_argument("--anderson-reg", type=float, default=1e-10)
+    pw.add_argument("--sticky-pattern", action="store_true", help="keep the factorized copy's pattern across solves")
     sub.choices["fd"].add_argument("--iterations", type=int, default=10)
     args = ap.parse_args()
     if MPI.COMM_WORLD.size != 1:

@@ -110,7 +110,7 @@ class ContactLaw:
 #: one, which the device's contacts do not reach except where a contact opens: there the bound takes the friction
 #: down with the normal force (no adhesion). With no bound at all (``stick_only``) a contact that opens still
 #: carries its committed traction at ``t_n -> 0`` and drops it at once when it separates; Newton then cycled in
-#: the release at every such contact (docs/deploy.md, "Numerics").
+#: the release at every such contact (docs/deploy.md, "Known limitations").
 ROUGH_MU = 100.0
 
 
