@@ -96,6 +96,8 @@ BAD_VALUES = [
                               "amf, scotch, pord, metis, qamd, auto"),
     ("newton_line_search=cubic", "--set newton_line_search=cubic: 'cubic' is not a line search, expected one of "
                                  "basic, bt, l2, cp"),
+    ("crimp_line_search=cubic", "--set crimp_line_search=cubic: 'cubic' is not a line search, expected one of "
+                                "basic, bt, l2, cp"),
     # wrong types
     ("axial_step_mm=fast", "--set axial_step_mm=fast: 'fast' is not a valid number, expected a length > 0 mm"),
     ("axial_step_mm=none", "--set axial_step_mm=none: 'none' is not a valid number, expected a length > 0 mm"),

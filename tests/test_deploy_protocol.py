@@ -14,6 +14,7 @@ from contour_fenicsx.deploy.options import (
     contact_laws,
     contact_options,
     coupled_solver_options,
+    crimp_solver_options,
     solver_options,
     stepper_options,
 )
@@ -88,6 +89,12 @@ def test_the_newton_options_follow_the_parameters():
     assert solver_options(preset("quick", mumps_ordering="scotch"), BEAM_DEFAULTS, wall=False).mumps_ordering == "scotch"
     with pytest.raises(InputError, match="mumps_ordering must be one of"):
         DeploymentParameters(mumps_ordering="nested")
+    # the crimp's settling: the same options without a wall, but its own line search
+    for ls in ("bt", "basic"):
+        p = preset("full", crimp_line_search=ls)
+        c = crimp_solver_options(p, BEAM_DEFAULTS)
+        assert c.line_search == ls
+        assert dataclasses.replace(c, line_search=p.newton_line_search) == solver_options(p, BEAM_DEFAULTS, wall=False)
 
 
 def test_the_stepper_options_cap_the_first_and_smallest_step_at_the_largest():

@@ -61,6 +61,20 @@ def solver_options(params: DeploymentParameters, beam_defaults: SolverOptions, *
                                mumps_ordering=p.mumps_ordering)
 
 
+def crimp_solver_options(params: DeploymentParameters, beam_defaults: SolverOptions) -> SolverOptions:
+    """Newton options of the crimp's settling against the catheter (no wall).
+
+    Args:
+        params: The deployment parameters.
+        beam_defaults: The beam model's own options (``BeamModel.default_solver_options()``).
+
+    Returns:
+        :func:`solver_options` without a wall, with ``crimp_line_search``: full Newton steps of the packed
+        wires cycle there (docs/deploy.md, "Parameters").
+    """
+    return dataclasses.replace(solver_options(params, beam_defaults, wall=False), line_search=params.crimp_line_search)
+
+
 def stepper_options(params: DeploymentParameters, *, dt_max: float, dt_initial: float | None = None) -> StepperOptions:
     """Adaptive step control of one stage segment.
 

@@ -184,6 +184,7 @@ FIELD_RANGES: dict[str, FieldRange] = {
     "approach_predictor": _switch(),
     "settle_predictor": _switch(),
     "crimp_predictor": _switch(),
+    "crimp_line_search": _name("a line search", LINE_SEARCHES),
     "pole_contact_ramp_mm": _length(),
     "distal_pole_tie": _switch(),
     "distal_pole_tie_stiffness_N_per_mm": _number("a stiffness", "N/mm"),
@@ -281,6 +282,8 @@ class DeploymentParameters:
         approach_predictor: Start the approach's Newton solves from the rigid translation by the hub's increment.
         settle_predictor: Start the settling's Newton solves from the last increment scaled to the step.
         crimp_predictor: Start the crimp settling's Newton solves from the last increment scaled to the step.
+        crimp_line_search: SNES line search of the crimp's settling against the catheter (``basic bt l2 cp``):
+            ``bt``, as full Newton steps of the packed wires cycle there.
         pole_contact_ramp_mm: Length over which wire-wire contact fades in next to the pole zones [> 0 mm].
         distal_pole_tie: Hold each layer's wire apexes together at its distal pole (a pinned tie, docs/deploy.md).
         distal_pole_tie_stiffness_N_per_mm: Penalty of that tie on each apex's distance from their mean, N/mm
@@ -353,6 +356,7 @@ class DeploymentParameters:
     approach_predictor: bool = True
     settle_predictor: bool = True
     crimp_predictor: bool = True
+    crimp_line_search: str = "bt"
     pole_contact_ramp_mm: float = 1.0
     distal_pole_tie: bool = True
     distal_pole_tie_stiffness_N_per_mm: float = 150.0

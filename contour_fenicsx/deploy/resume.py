@@ -73,7 +73,8 @@ LINEAR_ALGEBRA_ONLY = frozenset({"mumps_ordering", "contact_tangent_chunk", "con
 #: may resume with other values at any stage. The change is logged.
 NEWTON_PATH_ONLY = frozenset({"max_translation_update_wire_radii", "free_translation_update_wire_radii",
                               "translation_cap",
-                              "crimp_predictor", "settle_predictor", "approach_predictor", "blooming_predictor"})
+                              "crimp_predictor", "settle_predictor", "approach_predictor", "blooming_predictor",
+                              "crimp_line_search"})
 
 @dataclass
 class StageRecord:

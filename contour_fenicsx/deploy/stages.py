@@ -46,7 +46,13 @@ from contour_fenicsx.deploy.crimp import (
 )
 from contour_fenicsx.deploy.equilibrium import EquilibriumCriterion
 from contour_fenicsx.deploy.grip import CatheterGrip
-from contour_fenicsx.deploy.options import contact_laws, contact_options, solver_options, stepper_options
+from contour_fenicsx.deploy.options import (
+    contact_laws,
+    contact_options,
+    crimp_solver_options,
+    solver_options,
+    stepper_options,
+)
 from contour_fenicsx.deploy.protocol import DeploymentParameters
 from contour_fenicsx.deploy.resume import CheckpointedRun, StageRecord
 from contour_fenicsx.deploy.system import DeviceSystem, StepInfo
@@ -54,7 +60,7 @@ from contour_fenicsx.deploy.wire_material import WireMonitor, attach_wire_materi
 from contour_fenicsx.errors import ConvergenceError
 from contour_fenicsx.meshes.braid import BraidParameters, RigidTransform, build_braid_mesh
 from contour_fenicsx.progress import StageProgress
-from contour_fenicsx.solvers import AdaptiveStepper
+from contour_fenicsx.solvers import AdaptiveStepper, SolverOptions
 from contour_fenicsx.tags import HUB
 from contour_fenicsx.wall.model import WallModel
 
@@ -172,14 +178,15 @@ class StagePhysics(CheckpointedRun):
 
     def _device_system(self, beam: BeamModel, bm: Any, *, catheter: CatheterLumen, wall: Any,
                        hub_path: Callable[[float], np.ndarray], catheter_path: Callable[[float], tuple],
-                       **kw: Any) -> DeviceSystem:
+                       options: SolverOptions | None = None, **kw: Any) -> DeviceSystem:
         p = self.p
+        if options is None:
+            options = solver_options(p, beam.default_solver_options(), wall=wall is not None)
         return DeviceSystem(beam, wire_tags=bm.wire_tags, vertex_tags=bm.vertex_tags, wire_radius_mm=self.r_wire,
                             catheter=catheter, laws=contact_laws(p, wire_radius_mm=self.r_wire), wall=wall,
                             hub_path=hub_path, catheter_path=catheter_path,
                             max_penetration_mm=p.max_penetration_wire_radii * self.r_wire,
-                            solver_options=solver_options(p, beam.default_solver_options(), wall=wall is not None),
-                            contact_options=contact_options(p),
+                            solver_options=options, contact_options=contact_options(p),
                             pole_tie_stiffness_N_per_mm=p.distal_pole_tie_stiffness_N_per_mm if p.distal_pole_tie
                             else 0.0, **kw)
 
@@ -353,7 +360,8 @@ class StagePhysics(CheckpointedRun):
         cath = CatheterLumen((hub - d).tolist(), d.tolist(), p.catheter_radius_mm, tip,
                              wall_thickness_mm=p.catheter_wall_mm)
         system = self._device_system(beam, bm, catheter=cath, wall=None, hub_path=lambda t: np.zeros(3),
-                                     catheter_path=lambda t: (p.catheter_radius_mm, tip))
+                                     catheter_path=lambda t: (p.catheter_radius_mm, tip),
+                                     options=crimp_solver_options(p, beam.default_solver_options()))
         self.system = system
         self.t = T
         # the prescribed centrelines' reactions (the wires held on the crimped shape) fade out over the first
