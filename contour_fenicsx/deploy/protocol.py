@@ -282,8 +282,8 @@ class DeploymentParameters:
         approach_predictor: Start the approach's Newton solves from the rigid translation by the hub's increment.
         settle_predictor: Start the settling's Newton solves from the last increment scaled to the step.
         crimp_predictor: Start the crimp settling's Newton solves from the last increment scaled to the step.
-        crimp_line_search: SNES line search of the crimp's settling against the catheter (``basic bt l2 cp``):
-            ``bt``, as full Newton steps of the packed wires cycle there.
+        crimp_line_search: SNES line search of the crimp's settling against the catheter (``basic bt l2 cp``);
+            ``full`` uses ``bt``: full Newton steps of its packed wires cycle there.
         pole_contact_ramp_mm: Length over which wire-wire contact fades in next to the pole zones [> 0 mm].
         distal_pole_tie: Hold each layer's wire apexes together at its distal pole (a pinned tie, docs/deploy.md).
         distal_pole_tie_stiffness_N_per_mm: Penalty of that tie on each apex's distance from their mean, N/mm
@@ -356,7 +356,7 @@ class DeploymentParameters:
     approach_predictor: bool = True
     settle_predictor: bool = True
     crimp_predictor: bool = True
-    crimp_line_search: str = "bt"
+    crimp_line_search: str = "basic"
     pole_contact_ramp_mm: float = 1.0
     distal_pole_tie: bool = True
     distal_pole_tie_stiffness_N_per_mm: float = 150.0
@@ -485,7 +485,8 @@ PRESETS: dict[str, DeploymentParameters] = {
     "full": DeploymentParameters(preset="full", wires_per_layer=72, max_element_length_mm=0.3,
                                  catheter_radius_mm=CATHETER_0027_RADIUS_MM, catheter_penalty_scale=1.0,
                                  newton_stagnation_atol_N=0.2, mumps_ordering="metis",
-                                 wire_wire_penalty_scale=0.3, max_translation_update_wire_radii=0.5),
+                                 wire_wire_penalty_scale=0.3, max_translation_update_wire_radii=0.5,
+                                 crimp_line_search="bt"),
 }
 
 
