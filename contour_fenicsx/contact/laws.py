@@ -47,8 +47,9 @@ class ContactLaw:
         tangential_ratio: eps_t / eps_n of the stick predictor (eq. 12); the
             elastic slip before sliding is mu t_n / eps_t = mu |g| / ratio.
         mu: Coulomb coefficient (eq. 13). ``math.inf`` means stick only.
-        stick_only: No slip at all (the tangential penalty alone; the paper's
-            rough-contact limit ``r``).
+        stick_only: No slip at all (the tangential penalty alone). The
+            paper's rough case ``r`` is not this but ``mu`` = :data:`ROUGH_MU`:
+            without a bound, friction does not fade as a contact opens.
         smoothing_mm: Width g0 of a C1 onset of the normal law (0: eq. 10
             exactly). For -g0 < g < 0 the traction is eps_n g^2 / (2 g0),
             below eps_n (-g - g0/2): the same stiffness once in contact,
